@@ -1,0 +1,1 @@
+"""Audio: loading and resampling (loading.py), features and encoders."""

@@ -1,0 +1,18 @@
+"""Shared test fixtures."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+# ../shared beside the repository root (CI copies it there); override with EMODIFFUSION_SHARED.
+SHARED = Path(os.environ.get("EMODIFFUSION_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    if not (SHARED / "data" / "real").is_dir():
+        pytest.skip(f"real data not present: {SHARED / 'data' / 'real'} is absent")
+    return SHARED
