@@ -1,0 +1,98 @@
+"""Run a predictor over a corpus split and tabulate the metrics (``emodiffusion evaluate``).
+
+A predictor is anything with ``predict(audio, frames, *, record, seed) -> [frames, 51]``: the
+EmoDiffusion pipeline, each baseline, the mean face. Stochastic predictors are run once per seed;
+the table gives the mean and a Student-t 95% half-width over seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from emodiffusion import metrics as M
+from emodiffusion.data.corpus import ClipRecord, Corpus
+
+
+class Predictor(Protocol):
+    name: str
+
+    def predict(self, audio: np.ndarray, frames: int, *, record: ClipRecord | None = None,
+                seed: int = 0) -> np.ndarray: ...
+
+
+# Metrics printed in the main table, with the paper's scaling.
+TABLE_COLUMNS = [
+    ("FBE", 1e-2, "FBE x1e-2"),
+    ("FBE_mouth", 1e-2, "FBE mouth x1e-2"),
+    ("EBE", 1e-2, "EBE x1e-2"),
+    ("EBE_upper", 1e-2, "EBE upper x1e-2"),
+    ("FDD", 1e-4, "FDD x1e-4"),
+    ("env_corr", 1.0, "jaw-env corr"),
+    ("silence_closed", 1.0, "closed in silence"),
+    ("jitter", 1.0, "jitter"),
+]
+
+
+def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: Sequence[int] = (0,),
+             *, emotion_classifier=None, limit: int | None = None) -> dict:
+    """Metrics of ``predictor`` on ``split``, per seed and summarised over seeds."""
+    records = corpus.split(split)[:limit]
+    if not records:
+        raise ValueError(f"{corpus.root}: split {split!r} has no clips")
+    gts = [corpus.load_blendshapes(r) for r in records]
+    audios = [corpus.load_audio(r) for r in records]
+    per_seed = []
+    t0 = time.perf_counter()
+    for seed in seeds:
+        preds = [np.asarray(predictor.predict(a, g.shape[0], record=r, seed=seed), np.float32)
+                 for a, g, r in zip(audios, gts, records)]
+        row = M.evaluate_sequences(preds, gts)
+        sync = [M.lip_sync(p, a) for p, a in zip(preds, audios)]
+        row["env_corr"] = float(np.mean([s["env_corr"] for s in sync]))
+        closed = [s["silence_closed"] for s in sync if np.isfinite(s["silence_closed"])]
+        row["silence_closed"] = float(np.mean(closed)) if closed else float("nan")  # no silence at all
+        if emotion_classifier is not None:
+            row["emotion_acc"] = emotion_accuracy(emotion_classifier, preds, records)
+        per_seed.append(row)
+    summary = {k: M.mean_interval([r[k] for r in per_seed]) for k in per_seed[0]}
+    return {
+        "predictor": getattr(predictor, "name", type(predictor).__name__),
+        "split": split, "clips": len(records), "seeds": list(seeds),
+        "per_seed": per_seed, "summary": summary,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def emotion_accuracy(classifier, preds: list[np.ndarray], records: list[ClipRecord]) -> float:
+    """Share of labelled clips whose generated upper face the evaluator classifies correctly."""
+    from emodiffusion.emotions import EMOTIONS
+
+    hits, n = 0, 0
+    for p, r in zip(preds, records):
+        if r.emotion is None:
+            continue
+        hits += int(classifier.classify(p) == EMOTIONS.index(r.emotion))
+        n += 1
+    return hits / n if n else float("nan")
+
+
+def format_markdown(results: list[dict]) -> str:
+    """One row per predictor: mean +- 95% half-width where there are several seeds."""
+    cols = [c for c in TABLE_COLUMNS if all(c[0] in r["summary"] for r in results)]
+    if all("emotion_acc" in r["summary"] for r in results):
+        cols.append(("emotion_acc", 1.0, "emotion acc"))
+    head = "| method | seeds | " + " | ".join(c[2] for c in cols) + " |"
+    sep = "|---|---|" + "---|" * len(cols)
+    lines = [head, sep]
+    for r in results:
+        cells = []
+        for key, scale, _ in cols:
+            s = r["summary"][key]
+            m = s["mean"] / scale
+            ci = s["ci95"] / scale if s["n"] > 1 and np.isfinite(s["ci95"]) else None
+            cells.append(f"{m:.3f}" + (f" ± {ci:.3f}" if ci is not None else ""))
+        lines.append(f"| {r['predictor']} | {len(r['seeds'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,35 @@
+import numpy as np
+
+from emodiffusion.data.corpus import Corpus
+from emodiffusion.evaluate import evaluate, format_markdown
+from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
+from tests.helpers import make_tiny_corpus
+
+
+class Oracle:
+    name = "oracle"
+
+    def __init__(self, corpus):
+        self.corpus = corpus
+
+    def predict(self, audio, frames, *, record=None, seed=0):
+        return self.corpus.load_blendshapes(record)
+
+
+class Noisy(Oracle):
+    name = "noisy"
+
+    def predict(self, audio, frames, *, record=None, seed=0):
+        rng = np.random.default_rng(seed)
+        return super().predict(audio, frames, record=record) + rng.normal(0, 0.05, (frames, 51))
+
+
+def test_evaluate_orders_oracle_noisy_and_mean_face(tmp_path):
+    corpus = Corpus(make_tiny_corpus(tmp_path / "c", n_clips=12))
+    res = [evaluate(p, corpus, "train", seeds=[0, 1, 2])
+           for p in (Oracle(corpus), Noisy(corpus), MeanFaceBaseline.fit(corpus))]
+    fbe = [r["summary"]["FBE"]["mean"] for r in res]
+    assert fbe[0] == 0 and 0 < fbe[1] < fbe[2]
+    assert res[1]["summary"]["FBE"]["ci95"] > 0 and res[0]["summary"]["FBE"]["ci95"] == 0
+    table = format_markdown(res)
+    assert table.count("\n") == 5 and "| oracle | 3 |" in table and "±" in table
