@@ -1,0 +1,80 @@
+"""The inference pipeline on a tiny untrained model: files, windows, rates, silence, bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+import torch
+
+from emodiffusion.audio.loading import AudioError
+from emodiffusion.models.config import ModelConfig
+from emodiffusion.models.pipeline import EmoDiffusion
+from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings
+
+TINY = json.loads((Path(__file__).resolve().parents[1] / "configs" / "tiny-test.json").read_text())["model"]
+
+
+@pytest.fixture(scope="module")
+def pipe():
+    torch.manual_seed(0)
+    model = EmoDiffusion(ModelConfig.from_json(TINY).validate())
+    return EmoDiffusionPipeline(model, PipelineSettings(window_frames=20, overlap_frames=5, steps=3))
+
+
+def speech_like(seconds, sr=16000, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * sr)) / sr
+    gate = (np.sin(2 * np.pi * 2 * t) > 0)
+    return (0.3 * np.sin(2 * np.pi * 180 * t) * gate + 0.01 * rng.standard_normal(t.size) * gate).astype(np.float32)
+
+
+def test_save_and_load_pretrained_give_the_same_animation(pipe, tmp_path):
+    pipe.save_pretrained(tmp_path / "p")
+    again = EmoDiffusionPipeline.from_pretrained(tmp_path / "p")
+    assert again.settings.window_frames == 20
+    audio = speech_like(1.5)
+    a = pipe(audio, 16000, seed=3).values
+    b = again(audio, 16000, seed=3).values
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, pipe(audio, 16000, seed=4).values)  # the seed matters
+    with pytest.raises(Exception):
+        pipe.save_pretrained(tmp_path / "p")  # no silent overwrite
+
+
+def test_long_audio_any_rate_stereo_and_fps(pipe, tmp_path):
+    audio = speech_like(3.0, sr=44100)
+    stereo = np.stack([audio, audio * 0.5], axis=1)
+    path = tmp_path / "speech.wav"
+    sf.write(path, stereo, 44100)
+    anim = pipe(path)
+    assert anim.values.shape == (75, 51) and anim.fps == 25  # 3 s -> 75 frames, 20-frame windows
+    assert np.all(np.isfinite(anim.values))
+    anim60 = pipe(path, fps=60)
+    assert anim60.values.shape == (180, 51)
+    # the 60 fps curve passes through the 25 fps one at shared instants (t = 0, 0.2 s, ...)
+    np.testing.assert_allclose(anim60.values[::12][:15], anim.values[::5][:15], atol=1e-5)
+
+
+def test_silence_gives_a_closed_still_mouth(pipe):
+    anim = pipe(np.zeros(16000 * 2, np.float32), 16000)
+    mouth = anim.values[:, list(pipe.model.vae.regions.mouth)]
+    assert np.abs(mouth).max() == 0.0
+
+
+def test_bad_audio_is_refused(pipe, tmp_path):
+    with pytest.raises(AudioError, match="zero length"):
+        pipe(np.zeros(0, np.float32), 16000)
+    bad = speech_like(1.0)
+    bad[100] = np.nan
+    with pytest.raises(AudioError, match="NaN"):
+        pipe(bad, 16000)
+    with pytest.raises(AudioError, match="max-duration"):
+        pipe(speech_like(3.0), 16000, max_duration=2.0)
+    junk = tmp_path / "junk.wav"
+    junk.write_bytes(b"RIFF not really a wav file")
+    with pytest.raises(AudioError, match="junk.wav"):
+        pipe(junk)
+    with pytest.raises(ValueError, match="emotion conditioning"):
+        pipe(speech_like(1.0), 16000, emotion="happy")
