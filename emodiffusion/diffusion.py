@@ -1,0 +1,116 @@
+"""DDPM noise schedule, the training targets and loss, and a DDIM sampler, for latents z.
+
+Closed forms used throughout (abar_t = prod_{s<=t} (1 - beta_s)):
+    q(z_t | z_0) = N(sqrt(abar_t) z_0, (1 - abar_t) I)
+    z_0 estimate  = (z_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)
+Steps are 0-based: t = 0 is the least noisy, t = train_steps - 1 the most.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from emodiffusion.models.config import DiffusionConfig
+
+EpsFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (z_t [B, ...], t [B]) -> eps
+
+
+def make_betas(cfg: DiffusionConfig) -> torch.Tensor:
+    """``linear``: beta linear in t; ``scaled_linear``: sqrt(beta) linear in t (diffusers, MLD)."""
+    if cfg.schedule == "linear":
+        return torch.linspace(cfg.beta_start, cfg.beta_end, cfg.train_steps, dtype=torch.float64)
+    return torch.linspace(cfg.beta_start ** 0.5, cfg.beta_end ** 0.5, cfg.train_steps, dtype=torch.float64) ** 2
+
+
+class NoiseSchedule:
+    """The schedule's tables (float64 on the CPU, cast to the input's dtype/device on use)."""
+
+    def __init__(self, cfg: DiffusionConfig | None = None):
+        self.cfg = cfg or DiffusionConfig()
+        self.cfg.validate()
+        self.betas = make_betas(self.cfg)
+        self.alphas = 1.0 - self.betas
+        self.alphas_cumprod = torch.cumprod(self.alphas, dim=0)
+
+    @property
+    def num_steps(self) -> int:
+        return self.cfg.train_steps
+
+    def _gather(self, table: torch.Tensor, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        """table[t] shaped to broadcast against ``like`` [B, ...]."""
+        if t.ndim != 1 or t.shape[0] != like.shape[0]:
+            raise ValueError(f"t must be [batch={like.shape[0]}], got {list(t.shape)}")
+        if int(t.min()) < 0 or int(t.max()) >= self.num_steps:
+            raise ValueError(f"t must be in [0, {self.num_steps - 1}], got {int(t.min())}..{int(t.max())}")
+        vals = table.to(like.device)[t.to(like.device).long()].to(like.dtype)
+        return vals.view(-1, *([1] * (like.ndim - 1)))
+
+    def sample_timesteps(self, batch: int, *, generator: torch.Generator | None = None, device=None) -> torch.Tensor:
+        return torch.randint(0, self.num_steps, (batch,), generator=generator, device=device)
+
+    def q_sample(self, z0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """A draw of z_t ~ q(z_t | z_0) for the given noise."""
+        ab = self._gather(self.alphas_cumprod, t, z0)
+        return ab.sqrt() * z0 + (1.0 - ab).sqrt() * noise
+
+    def predict_z0(self, z_t: torch.Tensor, t: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+        """The estimate of z_0 from z_t and a noise prediction (differentiable in eps)."""
+        ab = self._gather(self.alphas_cumprod, t, z_t)
+        return (z_t - (1.0 - ab).sqrt() * eps) / ab.sqrt()
+
+    def training_targets(self, z0: torch.Tensor, *, generator: torch.Generator | None = None):
+        """(t, noise, z_t) for one training step: t uniform over all steps, noise ~ N(0, I)."""
+        t = self.sample_timesteps(z0.shape[0], generator=generator, device=z0.device)
+        noise = torch.randn(z0.shape, generator=generator, device=z0.device, dtype=z0.dtype)
+        return t, noise, self.q_sample(z0, t, noise)
+
+    def ddim_timesteps(self, steps: int | None = None) -> list[int]:
+        """The descending steps a DDIM run visits: evenly spaced ("leading"), from T - 1 - offset."""
+        steps = steps or self.cfg.sample_steps
+        if not 1 <= steps <= self.num_steps:
+            raise ValueError(f"DDIM steps must be in [1, {self.num_steps}], got {steps}")
+        ratio = self.num_steps // steps
+        offset = self.num_steps - 1 - (steps - 1) * ratio  # start at the noisiest step
+        return [offset + i * ratio for i in range(steps)][::-1]
+
+    @torch.no_grad()
+    def ddim_sample(self, eps_fn: EpsFn, shape: tuple[int, ...], *, steps: int | None = None,
+                    eta: float | None = None, generator: torch.Generator | None = None,
+                    device=None, dtype=torch.float32, z_T: torch.Tensor | None = None) -> torch.Tensor:
+        """Run DDIM from pure noise (or ``z_T``) to z_0.
+
+        ``eps_fn(z_t, t)`` predicts the noise; eta = 0 is deterministic given the starting noise,
+        eta = 1 matches DDPM's variance. All randomness comes from ``generator``.
+        """
+        eta = self.cfg.eta if eta is None else eta
+        if eta < 0:
+            raise ValueError(f"eta must be >= 0, got {eta}")
+        z = z_T if z_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+        ts = self.ddim_timesteps(steps)
+        abar = self.alphas_cumprod
+        for i, t in enumerate(ts):
+            t_batch = torch.full((z.shape[0],), t, device=z.device, dtype=torch.long)
+            eps = eps_fn(z, t_batch)
+            a_t = float(abar[t])
+            a_prev = float(abar[ts[i + 1]]) if i + 1 < len(ts) else 1.0
+            z0_hat = (z - (1 - a_t) ** 0.5 * eps) / a_t ** 0.5
+            sigma = eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
+            direction = max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
+            z = a_prev ** 0.5 * z0_hat + direction
+            if sigma > 0:
+                z = z + sigma * torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+        return z
+
+
+def epsilon_loss(eps_pred: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    """L_lat: mean squared error between predicted and true noise."""
+    if eps_pred.shape != noise.shape:
+        raise ValueError(f"eps prediction {list(eps_pred.shape)} and noise {list(noise.shape)} differ in shape")
+    return (eps_pred - noise).pow(2).mean()
+
+
+def classifier_free_guidance(eps_cond: torch.Tensor, eps_uncond: torch.Tensor, scale: float) -> torch.Tensor:
+    """eps_uncond + s (eps_cond - eps_uncond); s = 1 gives the conditional prediction."""
+    return eps_uncond + scale * (eps_cond - eps_uncond)

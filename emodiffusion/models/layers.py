@@ -1,0 +1,140 @@
+"""Building blocks shared by the VAE, the denoiser, the adapter and the audio encoder.
+
+Masks follow the dataset's convention: ``mask`` is True at VALID positions. PyTorch's attention
+wants the opposite (True = ignore), so the stacks convert once, here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from emodiffusion.models.config import TransformerConfig
+
+
+def sinusoidal_table(positions: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal embedding of (possibly fractional) ``positions`` [...] -> [..., dim].
+
+    Computed on the fly from the positions, so there is no length cap (unlike a learned table).
+    """
+    half = dim // 2
+    freq = torch.exp(-math.log(10000.0) * torch.arange(half, device=positions.device, dtype=torch.float32) / max(half, 1))
+    angles = positions.to(torch.float32).unsqueeze(-1) * freq
+    emb = torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
+    if dim % 2:
+        emb = torch.cat([emb, torch.zeros_like(emb[..., :1])], dim=-1)
+    return emb
+
+
+class SinusoidalPositionalEncoding(nn.Module):
+    """Adds the sinusoidal encoding of positions ``offset .. offset + L`` to x [B, L, d]."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.dim = dim
+
+    def forward(self, x: torch.Tensor, offset: int = 0) -> torch.Tensor:
+        pos = torch.arange(offset, offset + x.shape[1], device=x.device)
+        return x + sinusoidal_table(pos, self.dim).to(x.dtype)
+
+
+class TimestepEmbedding(nn.Module):
+    """Diffusion step t [B] -> one token [B, 1, d] (sinusoid then a small MLP)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.dim = dim
+        self.mlp = nn.Sequential(nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        return self.mlp(sinusoidal_table(t.float(), self.dim)).unsqueeze(1)
+
+
+def padding_mask(mask: torch.Tensor | None) -> torch.Tensor | None:
+    """Valid-mask (True = frame) -> key padding mask (True = ignore), checking no row is empty."""
+    if mask is None:
+        return None
+    if mask.dtype != torch.bool:
+        raise TypeError(f"mask must be a bool tensor (True = valid frame), got {mask.dtype}")
+    if not bool(mask.any(dim=1).all()):
+        raise ValueError("mask: every sequence needs at least one valid position")
+    return ~mask
+
+
+def lengths_to_mask(lengths: torch.Tensor, max_len: int | None = None) -> torch.Tensor:
+    """Lengths [B] -> valid-mask [B, max_len] (True = frame)."""
+    max_len = int(lengths.max()) if max_len is None else max_len
+    return torch.arange(max_len, device=lengths.device).unsqueeze(0) < lengths.unsqueeze(1)
+
+
+def _split_layers(n: int) -> tuple[int, int]:
+    """(in/out block count, middle block count): odd n -> (n-1)/2, 1; even n -> n/2, 0."""
+    return n // 2, n % 2
+
+
+class _SkipStack(nn.Module):
+    """U-Net-style long skips: in blocks, a middle block, out blocks that each concatenate the
+    matching in activation (last in <-> first out) and project 2d -> d before their layer."""
+
+    def __init__(self, make_layer, d_model: int, num_layers: int):
+        super().__init__()
+        n_side, n_mid = _split_layers(num_layers)
+        self.input_blocks = nn.ModuleList(make_layer() for _ in range(n_side))
+        self.middle_block = make_layer() if n_mid else None
+        self.output_blocks = nn.ModuleList(make_layer() for _ in range(n_side))
+        self.skip_projections = nn.ModuleList(nn.Linear(2 * d_model, d_model) for _ in range(n_side))
+        self.norm = nn.LayerNorm(d_model)
+
+    def _run(self, x: torch.Tensor, step) -> torch.Tensor:
+        skips = []
+        for block in self.input_blocks:
+            x = step(block, x)
+            skips.append(x)
+        if self.middle_block is not None:
+            x = step(self.middle_block, x)
+        for block, proj in zip(self.output_blocks, self.skip_projections):
+            x = proj(torch.cat([x, skips.pop()], dim=-1))
+            x = step(block, x)
+        return self.norm(x)
+
+
+class SkipTransformerEncoder(_SkipStack):
+    """Self-attention stack with long skips. x [B, L, d], mask [B, L] (True = valid)."""
+
+    def __init__(self, d_model: int, cfg: TransformerConfig):
+        def make():
+            return nn.TransformerEncoderLayer(d_model, cfg.heads, cfg.ff_dim, cfg.dropout, cfg.activation,
+                                              batch_first=True, norm_first=True)
+        super().__init__(make, d_model, cfg.layers)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        kpm = padding_mask(mask)
+        return self._run(x, lambda layer, h: layer(h, src_key_padding_mask=kpm))
+
+
+class SkipTransformerDecoder(_SkipStack):
+    """Self-attention over queries plus cross-attention to a memory, with long skips.
+
+    queries [B, L, d] with ``mask`` [B, L]; memory [B, M, d] with ``memory_mask`` [B, M].
+    """
+
+    def __init__(self, d_model: int, cfg: TransformerConfig):
+        def make():
+            return nn.TransformerDecoderLayer(d_model, cfg.heads, cfg.ff_dim, cfg.dropout, cfg.activation,
+                                              batch_first=True, norm_first=True)
+        super().__init__(make, d_model, cfg.layers)
+
+    def forward(self, queries: torch.Tensor, memory: torch.Tensor, mask: torch.Tensor | None = None,
+                memory_mask: torch.Tensor | None = None) -> torch.Tensor:
+        kpm, mkpm = padding_mask(mask), padding_mask(memory_mask)
+        return self._run(queries, lambda layer, h: layer(h, memory, tgt_key_padding_mask=kpm,
+                                                         memory_key_padding_mask=mkpm))
+
+
+def freeze(module: nn.Module) -> nn.Module:
+    """No parameter of ``module`` gets gradients, and it runs in eval mode (no dropout)."""
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module.eval()

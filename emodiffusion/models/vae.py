@@ -1,0 +1,174 @@
+"""The facial-motion VAE (one per face region) and the dual VAE that holds both.
+
+Encoder: frames -> Linear to d, prepend learnable distribution tokens (n for mu, n for log sigma),
+a skip transformer over [tokens, frames] with the padded frames masked out, read mu and log sigma
+at the token positions, reparameterise to z [B, n, d].
+Decoder: L zero queries plus positional encoding, cross-attending to z, skip transformer, Linear
+back to the channels.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from emodiffusion.blendshapes import NUM_CHANNELS, FaceRegions
+from emodiffusion.models.config import DualVAEConfig, VAEConfig
+from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerDecoder, SkipTransformerEncoder
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of values [B, L, C] over valid frames (mask [B, L], True = valid) and channels."""
+    if mask is None:
+        return values.mean()
+    m = mask.unsqueeze(-1).to(values.dtype)
+    return (values * m).sum() / (m.sum() * values.shape[-1]).clamp_min(1.0)
+
+
+def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, sigma^2) || N(0, 1)), summed over the latent and averaged over the batch."""
+    kl = 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar)
+    return kl.flatten(1).sum(dim=1).mean()
+
+
+class MotionVAE(nn.Module):
+    """A transformer VAE over [B, L, channels] motion with a latent z [B, n, d]."""
+
+    def __init__(self, channels: int, cfg: VAEConfig):
+        super().__init__()
+        cfg.validate()
+        self.cfg = cfg
+        self.channels = channels
+        d, n = cfg.latent_dim, cfg.latent_tokens
+        self.input_proj = nn.Linear(channels, d)
+        # mu tokens then log-variance tokens (MLD's "distribution tokens")
+        self.distribution_tokens = nn.Parameter(torch.randn(2 * n, d) * 0.02)
+        self.pos = SinusoidalPositionalEncoding(d)
+        self.encoder = SkipTransformerEncoder(d, cfg.transformer)
+        self.decoder = SkipTransformerDecoder(d, cfg.transformer)
+        self.output_proj = nn.Linear(d, channels)
+
+    def _check_input(self, x: torch.Tensor, mask: torch.Tensor | None) -> None:
+        if x.ndim != 3 or x.shape[-1] != self.channels:
+            raise ValueError(f"VAE input must be [batch, frames, {self.channels}], got {list(x.shape)}")
+        if mask is not None and mask.shape != x.shape[:2]:
+            raise ValueError(f"mask must be [batch, frames] = {list(x.shape[:2])}, got {list(mask.shape)}")
+
+    def encode_distribution(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Motion [B, L, C] -> (mu, logvar), each [B, n, d]."""
+        self._check_input(x, mask)
+        B, n = x.shape[0], self.cfg.latent_tokens
+        tokens = self.distribution_tokens.unsqueeze(0).expand(B, -1, -1)
+        h = self.pos(torch.cat([tokens, self.input_proj(x)], dim=1))
+        full_mask = None
+        if mask is not None:
+            full_mask = torch.cat([mask.new_ones(B, 2 * n), mask], dim=1)
+        h = self.encoder(h, full_mask)
+        return h[:, :n], h[:, n:2 * n]
+
+    def encode(self, x: torch.Tensor, mask: torch.Tensor | None = None, *, sample: bool = True,
+               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(z, mu, logvar); ``sample=False`` returns z = mu (deterministic, for the diffusion targets)."""
+        mu, logvar = self.encode_distribution(x, mask)
+        if not sample:
+            return mu, mu, logvar
+        std = torch.exp(0.5 * logvar)
+        eps = torch.randn(std.shape, generator=generator, device=std.device, dtype=std.dtype)
+        return mu + std * eps, mu, logvar
+
+    def decode(self, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """z [B, n, d] and a valid-mask [B, L] (its width sets L) -> motion [B, L, C].
+
+        Padded frames come out as zeros; they never influence the valid ones (they are masked
+        as keys in the queries' self-attention).
+        """
+        if z.ndim != 3 or z.shape[1:] != (self.cfg.latent_tokens, self.cfg.latent_dim):
+            raise ValueError(f"z must be [batch, {self.cfg.latent_tokens}, {self.cfg.latent_dim}], got {list(z.shape)}")
+        if mask.ndim != 2 or mask.shape[0] != z.shape[0]:
+            raise ValueError(f"mask must be [batch={z.shape[0]}, frames], got {list(mask.shape)}")
+        queries = self.pos(z.new_zeros(z.shape[0], mask.shape[1], self.cfg.latent_dim))
+        h = self.decoder(queries, z, mask)
+        return self.output_proj(h) * mask.unsqueeze(-1).to(h.dtype)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None, *, generator: torch.Generator | None = None):
+        if mask is None:
+            mask = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
+        z, mu, logvar = self.encode(x, mask, sample=self.training, generator=generator)
+        return self.decode(z, mask), mu, logvar
+
+    def loss(self, x: torch.Tensor, mask: torch.Tensor | None = None, *,
+             generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """{"rec", "kl", "total"}: reconstruction over valid frames, KL, and their weighted sum."""
+        if mask is None:
+            mask = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
+        recon, mu, logvar = self(x, mask, generator=generator)
+        if self.cfg.rec_loss == "mse":
+            per = (recon - x).pow(2)
+        else:
+            per = F.smooth_l1_loss(recon, x, reduction="none")
+        rec = masked_mean(per, mask)
+        kl = kl_to_standard_normal(mu, logvar)
+        return {"rec": rec, "kl": kl, "total": self.cfg.rec_weight * rec + self.cfg.kl_weight * kl}
+
+
+class DualVAE(nn.Module):
+    """Upper-face and mouth VAEs over the 51 channels (``mode="dual"``), or one VAE over all
+    51 (``mode="single"``, the ablation). Latents are dicts keyed by part name."""
+
+    def __init__(self, cfg: DualVAEConfig):
+        super().__init__()
+        cfg.validate()
+        self.cfg = cfg
+        self.regions = FaceRegions.from_upper_names(cfg.upper_names)
+        if cfg.mode == "dual":
+            self.parts = nn.ModuleDict({
+                "upper": MotionVAE(len(self.regions.upper), cfg.vae),
+                "mouth": MotionVAE(len(self.regions.mouth), cfg.vae),
+            })
+        else:
+            self.parts = nn.ModuleDict({"full": MotionVAE(NUM_CHANNELS, cfg.vae)})
+
+    @property
+    def part_names(self) -> tuple[str, ...]:
+        return tuple(self.parts.keys())
+
+    def split(self, frames: torch.Tensor) -> dict[str, torch.Tensor]:
+        """[B, L, 51] -> {part: [B, L, channels of that part]}."""
+        if frames.shape[-1] != NUM_CHANNELS:
+            raise ValueError(f"expected {NUM_CHANNELS} blendshape channels, got {frames.shape[-1]}")
+        if self.cfg.mode == "single":
+            return {"full": frames}
+        upper, mouth = self.regions.split(frames)
+        return {"upper": upper, "mouth": mouth}
+
+    def merge(self, parts: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.cfg.mode == "single":
+            return parts["full"]
+        return self.regions.merge(parts["upper"], parts["mouth"])
+
+    def encode(self, frames: torch.Tensor, mask: torch.Tensor | None = None, *, sample: bool = False,
+               generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """[B, L, 51] -> {part: z [B, n, d]} (the mean unless ``sample``)."""
+        return {name: self.parts[name].encode(x, mask, sample=sample, generator=generator)[0]
+                for name, x in self.split(frames).items()}
+
+    def decode(self, latents: dict[str, torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
+        """{part: z} and a valid-mask [B, L] -> [B, L, 51]."""
+        missing = [p for p in self.part_names if p not in latents]
+        if missing:
+            raise KeyError(f"decode needs latents for {', '.join(missing)}")
+        return self.merge({name: self.parts[name].decode(latents[name], mask) for name in self.part_names})
+
+    def loss(self, frames: torch.Tensor, mask: torch.Tensor | None = None, *,
+             generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Per-part losses ("upper/rec", "upper/kl", ...) and "total", their sum."""
+        out: dict[str, torch.Tensor] = {}
+        total = frames.new_zeros(())
+        for name, x in self.split(frames).items():
+            part = self.parts[name].loss(x, mask, generator=generator)
+            for key, value in part.items():
+                out[f"{name}/{key}"] = value
+            total = total + part["total"]
+        out["total"] = total
+        return out

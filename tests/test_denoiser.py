@@ -1,0 +1,111 @@
+import pytest
+import torch
+
+from emodiffusion.models.config import DenoiserConfig, TransformerConfig
+from emodiffusion.models.denoiser import LatentDenoiser
+
+TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)
+
+
+def make(fusion="concat", emotion=False, n=1, drop=0.1):
+    torch.manual_seed(0)
+    return LatentDenoiser(n, 16, 12, DenoiserConfig(transformer=TINY, fusion=fusion, emotion_conditioning=emotion,
+                                                    cond_drop_prob=drop)).eval()
+
+
+@pytest.mark.parametrize("fusion", ["concat", "cross"])
+def test_output_shape_and_audio_padding_respected(fusion):
+    den = make(fusion, n=3)
+    z, t = torch.randn(1, 3, 16), torch.tensor([500])
+    audio = torch.randn(1, 6, 12)
+    mask = torch.tensor([[True] * 4 + [False] * 2])
+    garbage = audio.clone()
+    garbage[:, 4:] = 50.0
+    eps = den(z, t, audio, mask)
+    assert eps.shape == (1, 3, 16)
+    assert torch.allclose(eps, den(z, t, garbage, mask), atol=1e-5)
+    assert torch.allclose(eps, den(z, t, audio[:, :4]), atol=1e-5)
+
+
+@pytest.mark.parametrize("fusion", ["concat", "cross"])
+def test_depends_on_audio_timestep_and_latent(fusion):
+    den = make(fusion)
+    z, audio = torch.randn(2, 1, 16), torch.randn(2, 5, 12)
+    base = den(z, torch.tensor([10, 10]), audio)
+    assert not torch.allclose(base, den(z, torch.tensor([900, 900]), audio))
+    assert not torch.allclose(base, den(z, torch.tensor([10, 10]), audio.flip(1)))
+    assert not torch.allclose(base, den(z + 1, torch.tensor([10, 10]), audio))
+
+
+def test_concat_reads_output_at_latent_positions():
+    den = make("concat", n=2)
+    assert den.num_prefix == 3
+    z = torch.randn(1, 2, 16)
+    eps = den(z, torch.tensor([3]), torch.randn(1, 4, 12))
+    assert eps.shape == (1, 2, 16)
+
+
+def test_emotion_conditioning_null_and_guidance():
+    den = make(emotion=True)
+    z, t, audio = torch.randn(2, 1, 16), torch.tensor([100, 100]), torch.randn(2, 5, 12)
+    happy = torch.tensor([4, 4])
+    null = torch.tensor([-1, -1])
+    e_happy = den(z, t, audio, None, happy, torch.tensor([1.0, 1.0]))
+    e_null = den(z, t, audio, None, null)
+    assert not torch.allclose(e_happy, e_null)
+    # the null condition ignores intensity; a real label does not
+    assert torch.allclose(e_null, den(z, t, audio, None, null, torch.tensor([0.2, 0.9])))
+    assert not torch.allclose(e_happy, den(z, t, audio, None, happy, torch.tensor([0.5, 0.5])))
+    assert torch.allclose(den(z, t, audio), e_null)  # no label given = null
+    # classifier-free guidance: scale 1 is the conditional prediction, scale s extrapolates
+    assert torch.allclose(den.guided(z, t, audio, None, happy, torch.ones(2), scale=1.0), e_happy, atol=1e-6)
+    g = den.guided(z, t, audio, None, happy, torch.ones(2), scale=3.0)
+    assert torch.allclose(g, e_null + 3.0 * (e_happy - e_null), atol=1e-5)
+    with pytest.raises(ValueError, match="emotion labels"):
+        den(z, t, audio, None, torch.tensor([9, 0]))
+
+
+def test_condition_dropout():
+    den = make(emotion=True, drop=0.5)
+    labels = torch.full((4000,), 3)
+    dropped = den.drop_conditions(labels, generator=torch.Generator().manual_seed(0))
+    frac = (dropped == -1).float().mean().item()
+    assert 0.45 < frac < 0.55 and set(dropped.unique().tolist()) == {-1, 3}
+    plain = make(emotion=False)
+    assert torch.equal(plain.drop_conditions(labels), labels)
+    with pytest.raises(ValueError, match="without emotion"):
+        plain(torch.randn(1, 1, 16), torch.tensor([1]), torch.randn(1, 3, 12), None, torch.tensor([2]))
+
+
+def test_bad_shapes():
+    den = make()
+    with pytest.raises(ValueError, match="z_t"):
+        den(torch.randn(1, 2, 16), torch.tensor([1]), torch.randn(1, 3, 12))
+    with pytest.raises(ValueError, match="audio_mask"):
+        den(torch.randn(1, 1, 16), torch.tensor([1]), torch.randn(1, 3, 12), torch.ones(1, 4, dtype=torch.bool))
+
+
+def test_whole_model_generate_and_latent_normaliser():
+    from emodiffusion.models.config import (AdapterConfig, AudioEncoderConfig, DenoiserConfig, DiffusionConfig,
+                                            DualVAEConfig, ModelConfig, VAEConfig)
+    from emodiffusion.models.pipeline import EmoDiffusion, LatentNormalizer
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(audio=AudioEncoderConfig(out_dim=16, n_mels=20, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0)),
+                      vae=DualVAEConfig(vae=VAEConfig(latent_dim=16, transformer=TINY)),
+                      denoiser=DenoiserConfig(transformer=TINY),
+                      adapter=AdapterConfig(d_model=16, transformer=TransformerConfig(layers=4, heads=2, ff_dim=16, dropout=0.0)),
+                      diffusion=DiffusionConfig(sample_steps=4))
+    model = EmoDiffusion(cfg)
+    audio = torch.randn(2, 640 * 8) * 0.1
+    g = lambda: torch.Generator().manual_seed(0)
+    bs, mask = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
+    assert bs.shape == (2, 8, 51) and mask.sum(1).tolist() == [8, 5] and torch.all(bs[1, 5:] == 0)
+    again, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
+    assert torch.equal(bs, again)  # eta = 0 and a seeded generator: reproducible
+    norm = LatentNormalizer(1, 4)
+    z = torch.randn(100, 1, 4) * 3 + 2
+    norm.fit(z)
+    zn = norm.normalize(z)
+    assert abs(zn.mean().item()) < 1e-5 and zn.std().item() == pytest.approx(1.0, rel=1e-3)
+    assert torch.allclose(norm.denormalize(zn), z, atol=1e-5)

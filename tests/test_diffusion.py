@@ -1,0 +1,118 @@
+import pytest
+import torch
+
+from emodiffusion.diffusion import NoiseSchedule, classifier_free_guidance, epsilon_loss, make_betas
+from emodiffusion.models.config import ConfigError, DiffusionConfig
+
+
+@pytest.mark.parametrize("schedule", ["linear", "scaled_linear"])
+def test_schedule_endpoints_and_alpha_bar(schedule):
+    s = NoiseSchedule(DiffusionConfig(schedule=schedule))
+    assert s.betas.shape == (1000,)
+    assert s.betas[0].item() == pytest.approx(8.5e-4, rel=1e-9)
+    assert s.betas[-1].item() == pytest.approx(0.012, rel=1e-9)
+    assert torch.all(s.betas[1:] > s.betas[:-1])
+    # alpha-bar is the cumulative product of 1 - beta
+    expected = 1.0
+    for i in (0, 1, 2):
+        expected *= 1 - s.betas[i].item()
+        assert s.alphas_cumprod[i].item() == pytest.approx(expected, rel=1e-12)
+    manual = torch.ones((), dtype=torch.float64)
+    for b in s.betas:
+        manual = manual * (1 - b)
+    assert s.alphas_cumprod[-1].item() == pytest.approx(manual.item(), rel=1e-9)
+
+
+def test_linear_vs_scaled_linear_differ_in_the_middle():
+    lin = make_betas(DiffusionConfig(schedule="linear"))
+    sq = make_betas(DiffusionConfig(schedule="scaled_linear"))
+    mid, frac = 499, 499 / 999
+    assert lin[mid].item() == pytest.approx(8.5e-4 + (0.012 - 8.5e-4) * frac, rel=1e-9)
+    root = 8.5e-4 ** 0.5 + (0.012 ** 0.5 - 8.5e-4 ** 0.5) * frac
+    assert sq[mid].item() == pytest.approx(root ** 2, rel=1e-9)
+    assert sq[mid] < lin[mid]
+
+
+def test_q_sample_moments_match_closed_form():
+    s = NoiseSchedule()
+    g = torch.Generator().manual_seed(0)
+    z0 = torch.tensor([[1.5, -2.0, 0.5]])
+    for t in (10, 500, 990):
+        n = 200_000
+        noise = torch.randn(n, 3, generator=g)
+        zt = s.q_sample(z0.expand(n, 3), torch.full((n,), t), noise)
+        ab = s.alphas_cumprod[t].item()
+        assert torch.allclose(zt.mean(0), z0[0] * ab ** 0.5, atol=0.01)
+        assert torch.allclose(zt.var(0), torch.full((3,), 1 - ab), rtol=0.02, atol=1e-4)
+
+
+def test_predict_z0_inverts_q_sample():
+    s = NoiseSchedule()
+    z0, noise = torch.randn(4, 1, 8), torch.randn(4, 1, 8)
+    t = torch.tensor([0, 10, 500, 999])
+    zt = s.q_sample(z0, t, noise)
+    assert torch.allclose(s.predict_z0(zt, t, noise), z0, atol=1e-3)
+
+
+def test_timestep_range_checked():
+    s = NoiseSchedule()
+    with pytest.raises(ValueError, match="t must be in"):
+        s.q_sample(torch.zeros(1, 2), torch.tensor([1000]), torch.zeros(1, 2))
+
+
+def test_ddim_timesteps():
+    s = NoiseSchedule()
+    ts = s.ddim_timesteps(50)
+    assert len(ts) == 50 and ts[0] == 999 and ts == sorted(ts, reverse=True)
+    assert all(a - b == 20 for a, b in zip(ts, ts[1:]))
+    assert s.ddim_timesteps(1000) == list(range(999, -1, -1))
+
+
+def _oracle(schedule, z0):
+    def eps_fn(z_t, t):  # the exact noise in z_t given the true z_0
+        ab = schedule.alphas_cumprod[t].to(z_t.dtype).view(-1, *([1] * (z_t.ndim - 1)))
+        return (z_t - ab.sqrt() * z0) / (1 - ab).sqrt()
+    return eps_fn
+
+
+@pytest.mark.parametrize("schedule", ["linear", "scaled_linear"])
+def test_ddim_with_perfect_oracle_recovers_z0(schedule):
+    s = NoiseSchedule(DiffusionConfig(schedule=schedule))
+    z0 = torch.randn(3, 1, 16, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    for eta in (0.0, 1.0):
+        out = s.ddim_sample(_oracle(s, z0), z0.shape, steps=50, eta=eta,
+                            generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+        assert torch.allclose(out, z0, atol=1e-6)
+
+
+def test_ddim_eta0_is_deterministic_and_seeded():
+    s = NoiseSchedule()
+    def eps_fn(z_t, t):
+        return 0.3 * z_t + 0.001 * t.float().view(-1, 1, 1)
+    a = s.ddim_sample(eps_fn, (2, 1, 4), steps=10, generator=torch.Generator().manual_seed(5))
+    b = s.ddim_sample(eps_fn, (2, 1, 4), steps=10, generator=torch.Generator().manual_seed(5))
+    c = s.ddim_sample(eps_fn, (2, 1, 4), steps=10, generator=torch.Generator().manual_seed(6))
+    assert torch.equal(a, b) and not torch.allclose(a, c)
+    # eta = 0 from a fixed z_T: no randomness at all, whatever the generator
+    zT = torch.randn(2, 1, 4)
+    d = s.ddim_sample(eps_fn, zT.shape, steps=10, eta=0.0, z_T=zT, generator=torch.Generator().manual_seed(1))
+    e = s.ddim_sample(eps_fn, zT.shape, steps=10, eta=0.0, z_T=zT, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(d, e)
+    f = s.ddim_sample(eps_fn, zT.shape, steps=10, eta=1.0, z_T=zT, generator=torch.Generator().manual_seed(1))
+    assert not torch.allclose(d, f)
+
+
+def test_losses_and_guidance():
+    assert epsilon_loss(torch.ones(2, 3), torch.zeros(2, 3)).item() == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="shape"):
+        epsilon_loss(torch.ones(2, 3), torch.zeros(3, 2))
+    c, u = torch.tensor([2.0]), torch.tensor([1.0])
+    assert classifier_free_guidance(c, u, 1.0).item() == 2.0
+    assert classifier_free_guidance(c, u, 3.0).item() == 4.0
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ConfigError, match="schedule"):
+        DiffusionConfig(schedule="cosine").validate()
+    with pytest.raises(ConfigError, match="sample_steps"):
+        DiffusionConfig(sample_steps=2000).validate()

@@ -1,0 +1,77 @@
+import math
+
+import pytest
+import torch
+
+from emodiffusion.models.config import TransformerConfig
+from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder, SkipTransformerEncoder,
+                                        freeze, lengths_to_mask, padding_mask, sinusoidal_table)
+
+TINY = TransformerConfig(layers=5, heads=2, ff_dim=32, dropout=0.0)
+
+
+def test_sinusoidal_table_closed_form_and_no_length_cap():
+    pos = torch.tensor([0, 1, 7, 100_000])
+    table = sinusoidal_table(pos, 8)
+    assert table.shape == (4, 8)
+    # dim 0 is sin(p * 1), dim 4 is cos(p * 1); dim 1 is sin(p * 10000^(-1/4))
+    assert torch.allclose(table[:, 0], torch.sin(pos.float()), atol=1e-4)
+    assert torch.allclose(table[:, 4], torch.cos(pos.float()), atol=1e-4)
+    assert torch.allclose(table[2, 1], torch.tensor(math.sin(7 * 10000 ** -0.25)), atol=1e-5)
+    # far beyond any learned table: still finite, distinct rows
+    pe = SinusoidalPositionalEncoding(16)
+    x = torch.zeros(1, 6000, 16)
+    out = pe(x)
+    assert torch.isfinite(out).all()
+    assert not torch.allclose(out[0, 5000], out[0, 5999])
+
+
+def test_odd_layer_count_splits_into_in_middle_out():
+    enc = SkipTransformerEncoder(16, TINY)
+    assert len(enc.input_blocks) == 2 and enc.middle_block is not None and len(enc.output_blocks) == 2
+    assert all(p.in_features == 32 and p.out_features == 16 for p in enc.skip_projections)
+    even = SkipTransformerEncoder(16, TransformerConfig(layers=4, heads=2, ff_dim=32, dropout=0.0))
+    assert len(even.input_blocks) == 2 and even.middle_block is None and len(even.output_blocks) == 2
+
+
+def test_skip_connections_carry_input_activations():
+    # Zeroing a skip projection's half that reads the skip changes the output: the skip is used.
+    torch.manual_seed(0)
+    enc = SkipTransformerEncoder(16, TINY).eval()
+    x = torch.randn(2, 7, 16)
+    before = enc(x)
+    with torch.no_grad():
+        enc.skip_projections[0].weight[:, 16:] = 0
+    assert not torch.allclose(before, enc(x))
+
+
+@pytest.mark.parametrize("cls", [SkipTransformerEncoder, SkipTransformerDecoder])
+def test_padded_positions_do_not_change_valid_outputs(cls):
+    torch.manual_seed(0)
+    stack = cls(16, TINY).eval()
+    x = torch.randn(1, 9, 16)
+    mask = torch.tensor([[True] * 6 + [False] * 3])
+    garbage = x.clone()
+    garbage[:, 6:] = 1000.0
+    mem = torch.randn(1, 2, 16)
+    args = () if cls is SkipTransformerEncoder else (mem,)
+    if cls is SkipTransformerEncoder:
+        a, b, c = stack(x, mask), stack(garbage, mask), stack(x[:, :6])
+    else:
+        a, b, c = stack(x, mem, mask), stack(garbage, mem, mask), stack(x[:, :6], mem)
+    assert torch.allclose(a[:, :6], b[:, :6], atol=1e-5)
+    assert torch.allclose(a[:, :6], c, atol=1e-5)
+    del args
+
+
+def test_masks():
+    assert lengths_to_mask(torch.tensor([2, 4]), 5).tolist() == [[True, True, False, False, False], [True] * 4 + [False]]
+    with pytest.raises(ValueError, match="at least one valid"):
+        padding_mask(torch.tensor([[False, False]]))
+    with pytest.raises(TypeError, match="bool"):
+        padding_mask(torch.ones(1, 2))
+
+
+def test_freeze():
+    m = freeze(torch.nn.Linear(2, 2).train())
+    assert not m.training and not any(p.requires_grad for p in m.parameters())
