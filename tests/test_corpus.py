@@ -96,3 +96,19 @@ def test_record_json_roundtrip_and_unknown_fields():
     assert r2.emotion == "scared" and r2.emotion_segments == r.emotion_segments
     with pytest.raises(CorpusError, match="unknown field"):
         ClipRecord.from_json({**r.to_json(), "colour": 1})
+
+
+def test_atomic_write_refuses_overwrite_and_keeps_plain_mode(tmp_path):
+    import os
+    import stat
+
+    p = fileio.write_text(tmp_path / "a.txt", "one")
+    with pytest.raises(fileio.OutputExistsError):
+        fileio.write_text(p, "two")
+    assert p.read_text() == "one"
+    fileio.write_text(p, "two", overwrite=True)
+    assert p.read_text() == "two"
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
+    assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp.txt")]  # no temporary left behind
