@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 # A local CPU build of torch; any other torch would pull a multi-GB CUDA build.
 TORCH_PIN := torch==2.13.0
 
-.PHONY: demo test venv install install-dev clean
+.PHONY: demo test venv install install-dev clean web
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,7 +23,16 @@ $(VENV)/.installed: $(VENV)/.torch pyproject.toml
 
 $(VENV)/.installed-dev: $(VENV)/.installed
 	$(BIN)/python -m pip install -q -e ".[dev]"
+	@if ! command -v npm >/dev/null 2>&1; then echo "npm not found: the viewer's three.js is not built (its browser tests will skip)"; \
+	elif ! $(MAKE) --no-print-directory web; then echo "warning: make web failed; the viewer tests will retry it"; fi
 	touch $@
+
+# The web viewer's three.js, from the npm registry (web/package-lock.json), copied into the package.
+VENDOR_STAMP := emodiffusion/serve/static/vendor/three/VERSION.json
+web: $(VENDOR_STAMP)
+
+$(VENDOR_STAMP): web/package.json web/package-lock.json web/build.mjs
+	cd web && npm ci --no-audit --no-fund --loglevel=error && node build.mjs
 
 install: $(VENV)/.installed
 install-dev: $(VENV)/.installed-dev

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import typer
 
-from emodiffusion.cli import corpus, corpus_import, synth
+from emodiffusion.cli import animate, corpus, corpus_import, synth
+from emodiffusion.cli import export, render
+from emodiffusion.cli import view
 
 app = typer.Typer(
     help="EmoDiffusion: speech -> emotional ARKit blendshape animation.",
@@ -14,7 +16,11 @@ app = typer.Typer(
 )
 corpus.app.add_typer(corpus_import.app, name="import")
 corpus.app.command("synth")(synth.synth_command)
+app.command("animate")(animate.animate_command)
 app.add_typer(corpus.app, name="corpus")
+app.command("export")(export.export_command)
+app.command("render")(render.render_command)
+app.command("view")(view.view_command)
 
 
 def main() -> None:

@@ -1,0 +1,440 @@
+// The viewer page: load an animation (and a second one to compare) and an audio file, play,
+// pause and scrub in sync with the audio, switch channels on and off, plot their curves.
+// window.viewerState tells what the page shows now (tests and the console read it).
+
+import { NameBook, parseAnimationBytes } from "./animation.js";
+import { ChannelTable } from "./channels.js";
+import { PlaybackClock } from "./clock.js";
+import { MorphHead, ProceduralHead } from "./heads.js";
+import { Pane } from "./pane.js";
+import { CurvePlot } from "./plot.js";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+
+const $ = (selector) => document.querySelector(selector);
+const DEFAULT_PLOT = ["jawOpen", "browInnerUp"];
+const SLOT_LETTERS = ["A", "B"];
+
+const state = {
+  book: null,
+  session: null,
+  slots: [{ animation: null, scene: null }, { animation: null, scene: null }],
+  enabled: new Map(),
+  plotted: [],
+  headGlb: null, // ArrayBuffer of the built-in head (or the user's head GLB), when there is one
+  headName: null, // the user's head file, null for the built-in head
+  headMode: "auto",
+  compare: true,
+  blind: false,
+  swapped: false,
+  revealed: false,
+  audioName: null,
+  errors: [],
+  warnings: [],
+  loads: 0,
+  ready: false,
+  version: 0, // bumped whenever what the faces show changes other than by time
+};
+
+const clock = new PlaybackClock($("#audio"));
+const panes = [new Pane($("#pane-a")), new Pane($("#pane-b"))];
+const plot = new CurvePlot($("#plot"), (t) => clock.seek(t));
+let channelTable = null; // built once the names arrive from the server
+
+function report(kind, message) {
+  const list = kind === "error" ? state.errors : state.warnings;
+  list.push(message);
+  const item = document.createElement("li");
+  item.className = kind;
+  item.textContent = message;
+  $("#messages").append(item);
+  if (kind === "error") console.error(message);
+}
+
+// --- heads ------------------------------------------------------------------------------
+
+// The server's built-in head, or a head GLB the user gave (--head or the page's head input).
+async function headFromGlb(buffer, kind, label) {
+  let gltf;
+  try {
+    gltf = await new GLTFLoader().parseAsync(buffer, "");
+  } catch (err) {
+    throw new Error(`${label}: not a readable glTF binary (${err.message ?? err})`);
+  }
+  const head = new MorphHead(gltf.scene, state.book, kind);
+  if (head.names.length === 0) throw new Error(`${label}: no morph targets with ARKit names`);
+  return head;
+}
+
+async function builtinHead() {
+  if (state.headGlb === null) return null;
+  return headFromGlb(state.headGlb, state.headName ? "custom" : "builtin", state.headName ?? "built-in head");
+}
+
+async function loadHead(buffer, name) {
+  try {
+    await headFromGlb(buffer, "custom", name); // check before replacing the current head
+    state.headGlb = buffer;
+    state.headName = name;
+    if (state.headMode === "simple") $("#head-mode").value = state.headMode = "builtin";
+    await Promise.all([refreshHead(0), refreshHead(1)]);
+    state.version += 1;
+    state.loads += 1;
+  } catch (err) {
+    report("error", err.message);
+  }
+}
+
+async function refreshHead(index) {
+  const slot = state.slots[index];
+  let head = null;
+  if (state.headMode === "auto" && slot.scene) {
+    head = new MorphHead(slot.scene, state.book, "file");
+  }
+  if (head === null && state.headMode !== "simple") {
+    try {
+      head = await builtinHead();
+    } catch (err) {
+      report("warning", `${err.message}; showing the simple face`);
+      state.headGlb = null;
+    }
+  }
+  panes[index].setHead(head ?? new ProceduralHead());
+}
+
+// --- loading ----------------------------------------------------------------------------
+
+async function loadAnimation(index, buffer, label, note = "") {
+  try {
+    const { animation, scene } = await parseAnimationBytes(buffer, label, state.book);
+    if (note) animation.note = note;
+    state.slots[index] = { animation, scene };
+    await refreshHead(index);
+    animationsChanged();
+    state.loads += 1;
+  } catch (err) {
+    report("error", err.message);
+  }
+}
+
+async function loadAudio(url, name) {
+  try {
+    await clock.setAudio(url);
+    state.audioName = name;
+    animationsChanged();
+    state.loads += 1;
+  } catch (err) {
+    report("error", `${name}: ${err.message}`);
+  }
+}
+
+async function fetchBytes(url) {
+  const response = await fetch(url);
+  if (!response.ok) throw new Error(`${url}: ${response.status} ${await response.text()}`);
+  return response.arrayBuffer();
+}
+
+function loadedSlots() {
+  return state.slots.map((slot, index) => ({ ...slot, index })).filter((slot) => slot.animation);
+}
+
+function slotLabel(index) {
+  if (state.blind && !state.revealed) return shortLabel(index);
+  const animation = state.slots[index].animation;
+  return animation ? `${SLOT_LETTERS[index]}: ${animation.label}` : SLOT_LETTERS[index];
+}
+
+// "A"/"B", or "Left"/"Right" while blind A/B hides which file is which.
+function shortLabel(index) {
+  if (state.blind && !state.revealed) return (index === 0) !== state.swapped ? "Left" : "Right";
+  return SLOT_LETTERS[index];
+}
+
+function animationsChanged() {
+  state.version += 1;
+  const loaded = loadedSlots();
+  clock.animationDuration = Math.max(0, ...loaded.map((slot) => slot.animation.duration));
+  const showB = Boolean(state.slots[1].animation) && state.compare;
+  $("#pane-b").hidden = !showB;
+  $("#panes").classList.toggle("compare", showB);
+  panes.forEach((pane, index) => {
+    pane.setLabel(slotLabel(index));
+    pane.container.style.order = state.blind && state.swapped ? String(2 - index) : String(index + 1);
+    pane.resize();
+  });
+  const series = loaded.filter((slot) => slot.index === 0 || showB)
+    .map((slot) => ({ animation: slot.animation, dashed: slot.index === 1, label: shortLabel(slot.index) }));
+  plot.setData(series, state.plotted, clock.duration);
+  updateChannelTable();
+  describeFiles(loaded);
+}
+
+function describeFiles(loaded) {
+  const parts = loaded.map(({ animation, index }) => {
+    const what = `${animation.frameCount} frames at ${animation.fps} fps, ${animation.duration.toFixed(2)} s`;
+    const hidden = state.blind && !state.revealed;
+    const name = hidden ? shortLabel(index) : `${SLOT_LETTERS[index]} ${animation.label}`;
+    return `${name}: ${what}${!hidden && animation.note ? ` (${animation.note})` : ""}`;
+  });
+  if (clock.hasAudio) parts.push(`audio ${state.audioName}: ${clock.audioDuration.toFixed(2)} s`);
+  $("#file-info").textContent = parts.join(" · ") || "No animation loaded.";
+  const longest = Math.max(0, ...loaded.map((slot) => slot.animation.duration));
+  const gap = Math.abs(clock.audioDuration - longest);
+  $("#length-warning").textContent = clock.hasAudio && loaded.length && gap > 0.5
+    ? `The audio and the animation differ in length by ${gap.toFixed(2)} s: is this the right pair?` : "";
+}
+
+// --- channels ---------------------------------------------------------------------------
+
+function setEnabled(names, on) {
+  state.version += 1;
+  for (const name of names) {
+    state.enabled.set(name, on);
+    channelTable.setOn(name, on);
+  }
+}
+
+function setPlotted(name, on) {
+  state.plotted = state.plotted.filter((n) => n !== name);
+  if (on) state.plotted.push(name);
+  animationsChanged();
+}
+
+function updateChannelTable() {
+  const present = new Set(loadedSlots().flatMap((slot) => slot.animation.names));
+  const hidden = state.blind && !state.revealed;
+  const headers = hidden ? (state.swapped ? ["R", "L"] : ["L", "R"]) : ["A", "B"];
+  channelTable.refresh(present, state.plotted, (name) => plot.colorOf(name), headers);
+}
+
+// --- the frame loop -----------------------------------------------------------------------
+
+function influencesAt(animation, frame) {
+  const out = new Map();
+  for (const name of state.book.names) {
+    const value = animation && animation.has(name) ? animation.value(name, frame) : 0;
+    out.set(name, state.enabled.get(name) ? value : 0);
+  }
+  return out;
+}
+
+let lastTableKey = null;
+let lastPlotTime = null;
+let scrubbing = false;
+
+function update() {
+  if (!state.ready) return;
+  const time = clock.now();
+  const paneStates = state.slots.map((slot, index) => {
+    const pane = panes[index];
+    const visible = !pane.container.hidden;
+    const frame = slot.animation ? slot.animation.frameAt(time) : 0;
+    pane.frame = frame;
+    // Render only when what the face shows changed: software WebGL is slow on small machines.
+    const key = `${frame}|${state.version}`;
+    if (visible && (key !== pane.renderedKey || pane.needsRender)) {
+      pane.head.apply(influencesAt(slot.animation, frame));
+      pane.render();
+      pane.renderedKey = key;
+    }
+    return {
+      label: slot.animation?.label ?? null,
+      kind: slot.animation?.kind ?? null,
+      fps: slot.animation?.fps ?? null,
+      frameCount: slot.animation?.frameCount ?? 0,
+      frame,
+      visible,
+      side: state.blind && state.swapped ? ["right", "left"][index] : ["left", "right"][index],
+      head: pane.head.kind,
+      influences: pane.head.read(),
+    };
+  });
+  const duration = clock.duration;
+  if (!scrubbing) {
+    $("#time-slider").max = String(duration);
+    $("#time-slider").value = String(time);
+  }
+  const first = state.slots[0].animation;
+  $("#time-label").textContent = `${time.toFixed(2)} / ${duration.toFixed(2)} s` +
+    (first ? ` · frame ${paneStates[0].frame + 1}/${first.frameCount}` : "");
+  if (time !== lastPlotTime || plot.dirty) {
+    plot.draw(time);
+    lastPlotTime = time;
+  }
+  const tableKey = `${paneStates[0].frame}|${paneStates[1].frame}|${state.version}`;
+  if (tableKey !== lastTableKey) {
+    lastTableKey = tableKey;
+    channelTable.showValues(paneStates.map((pane, index) => (name) =>
+      state.slots[index].animation?.has(name) ? pane.influences[name] : undefined));
+  }
+  window.viewerState = {
+    ready: true,
+    time,
+    duration,
+    playing: clock.playing,
+    hasAudio: clock.hasAudio,
+    frame: paneStates[0].frame,
+    influences: paneStates[0].influences,
+    panes: paneStates,
+    compare: paneStates[1].visible,
+    blind: state.blind,
+    enabled: Object.fromEntries(state.enabled),
+    plotted: [...state.plotted],
+    errors: [...state.errors],
+    warnings: [...state.warnings],
+    loads: state.loads,
+  };
+}
+
+function loop() {
+  update();
+  requestAnimationFrame(loop);
+}
+
+// --- controls ---------------------------------------------------------------------------
+
+function togglePlay() {
+  if (clock.playing) clock.pause();
+  else clock.play().catch((err) => report("error", `cannot play: ${err.message}`));
+}
+
+function stepFrames(count) {
+  const fps = state.slots[0].animation?.fps ?? 25;
+  clock.pause();
+  clock.seek(clock.now() + count / fps + 1e-6);
+}
+
+function wireControls() {
+  $("#play").addEventListener("click", togglePlay);
+  $("#audio").addEventListener("clockchange", () => {
+    $("#play").textContent = clock.playing ? "Pause" : "Play";
+  });
+  for (const event of ["play", "pause", "ended"]) {
+    $("#audio").addEventListener(event, () => ($("#play").textContent = clock.playing ? "Pause" : "Play"));
+  }
+  const slider = $("#time-slider");
+  slider.addEventListener("pointerdown", () => (scrubbing = true));
+  slider.addEventListener("pointerup", () => (scrubbing = false));
+  slider.addEventListener("input", () => {
+    clock.seek(Number(slider.value));
+    update();
+  });
+  slider.addEventListener("change", () => (scrubbing = false));
+  $("#file-a").addEventListener("change", (e) => pickAnimation(0, e.target));
+  $("#file-b").addEventListener("change", (e) => pickAnimation(1, e.target));
+  $("#file-audio").addEventListener("change", (e) => {
+    const file = e.target.files[0];
+    if (file) loadAudio(URL.createObjectURL(file), file.name);
+  });
+  $("#file-head").addEventListener("change", async (e) => {
+    const file = e.target.files[0];
+    if (file) await loadHead(await file.arrayBuffer(), file.name);
+  });
+  $("#compare").addEventListener("change", (e) => {
+    state.compare = e.target.checked;
+    animationsChanged();
+  });
+  $("#blind").addEventListener("change", (e) => {
+    state.blind = e.target.checked;
+    state.swapped = state.blind && Math.random() < 0.5; // a fresh coin toss each time
+    state.revealed = false;
+    $("#reveal").disabled = !state.blind;
+    animationsChanged();
+  });
+  $("#reveal").addEventListener("click", () => {
+    state.revealed = true;
+    animationsChanged();
+  });
+  $("#head-mode").addEventListener("change", async (e) => {
+    state.headMode = e.target.value;
+    await Promise.all([refreshHead(0), refreshHead(1)]);
+  });
+  const names = state.book.names;
+  const upper = new Set(state.session.blendshapes.upper);
+  $("#all-on").addEventListener("click", () => setEnabled(names, true));
+  $("#all-off").addEventListener("click", () => setEnabled(names, false));
+  $("#upper-only").addEventListener("click", () => {
+    setEnabled(names, false);
+    setEnabled(names.filter((n) => upper.has(n)), true);
+  });
+  $("#mouth-only").addEventListener("click", () => {
+    setEnabled(names, false);
+    setEnabled(names.filter((n) => !upper.has(n)), true);
+  });
+  $("#clear-plot").addEventListener("click", () => {
+    state.plotted = [];
+    animationsChanged();
+  });
+  document.addEventListener("keydown", (event) => {
+    if (event.target.closest("input, select, button, textarea")) return;
+    if (event.code === "Space") togglePlay();
+    else if (event.code === "ArrowRight") stepFrames(1);
+    else if (event.code === "ArrowLeft") stepFrames(-1);
+    else return;
+    event.preventDefault();
+  });
+  document.addEventListener("dragover", (event) => event.preventDefault());
+  document.addEventListener("drop", (event) => {
+    event.preventDefault();
+    for (const file of event.dataTransfer.files) {
+      if (file.type.startsWith("audio/") || file.type.startsWith("video/")) loadAudio(URL.createObjectURL(file), file.name);
+      else file.arrayBuffer().then((buffer) => loadAnimation(state.slots[0].animation ? 1 : 0, buffer, file.name));
+    }
+  });
+}
+
+async function pickAnimation(index, input) {
+  const file = input.files[0];
+  if (file) await loadAnimation(index, await file.arrayBuffer(), file.name);
+}
+
+// --- start --------------------------------------------------------------------------------
+
+async function start() {
+  try {
+    const response = await fetch("/api/session");
+    state.session = await response.json();
+  } catch (err) {
+    report("error", `cannot reach the viewer server (${err.message}); is \`emodiffusion view\` running?`);
+    return;
+  }
+  const session = state.session;
+  state.book = new NameBook(session.blendshapes.apple52);
+  for (const name of state.book.names) state.enabled.set(name, true);
+  state.plotted = DEFAULT_PLOT.map((n) => state.book.canonical(n)).filter(Boolean);
+  channelTable = new ChannelTable($("#channels"), state.book.names, new Set(session.blendshapes.upper),
+    { onToggle: setEnabled, onPlot: setPlotted });
+  wireControls();
+  if (session.head) {
+    try {
+      state.headGlb = await fetchBytes(session.head.url);
+      state.headName = session.head.name;
+    } catch (err) {
+      report("warning", `built-in head: ${err.message}; showing the simple face`);
+    }
+  }
+  await Promise.all([refreshHead(0), refreshHead(1)]);
+  for (const [index, role] of [[0, "animation"], [1, "compare"]]) {
+    const entry = session[role];
+    if (entry) {
+      try {
+        await loadAnimation(index, await fetchBytes(entry.url), entry.name, entry.note);
+      } catch (err) {
+        report("error", `${entry.name}: ${err.message}`);
+      }
+    }
+  }
+  if (session.audio) {
+    try {
+      const blob = new Blob([await fetchBytes(session.audio.url)]);
+      await loadAudio(URL.createObjectURL(blob), session.audio.name);
+    } catch (err) {
+      report("error", `${session.audio.name}: ${err.message}`);
+    }
+  }
+  animationsChanged();
+  state.ready = true;
+  loop();
+}
+
+window.viewer = { seek: (t) => clock.seek(t), play: () => clock.play(), pause: () => clock.pause(), state };
+start();
