@@ -1,0 +1,35 @@
+"""Every command answers --help, and the CLI wires the commands the README names."""
+
+import pytest
+from typer.testing import CliRunner
+
+from emodiffusion.cli import app
+
+COMMANDS = [
+    [], ["corpus"], ["corpus", "info"], ["corpus", "validate"], ["corpus", "synth"],
+    ["corpus", "import"], ["corpus", "import", "livelinkface"], ["corpus", "import", "beat"],
+    ["corpus", "import", "emotalk"], ["corpus", "import", "audio2face"],
+    ["animate"], ["export"], ["render"], ["view"],
+]
+
+
+@pytest.mark.parametrize("cmd", COMMANDS, ids=lambda c: " ".join(c) or "emodiffusion")
+def test_help(cmd):
+    r = CliRunner().invoke(app, cmd + ["--help"])
+    assert r.exit_code == 0, r.output
+    assert "Usage" in r.output
+
+
+def test_corpus_info_and_validate_on_a_tiny_corpus(tmp_path):
+    from tests.helpers import make_tiny_corpus
+
+    root = make_tiny_corpus(tmp_path / "c")
+    r = CliRunner().invoke(app, ["corpus", "info", str(root)])
+    assert r.exit_code == 0 and "clips 6" in r.output
+    r = CliRunner().invoke(app, ["corpus", "validate", str(root)])
+    assert r.exit_code == 0 and "6 clip(s) checked" in r.output and "ok" in r.output
+    (root / "blendshapes" / "clip000.npy").unlink()
+    r = CliRunner().invoke(app, ["corpus", "validate", str(root)])
+    assert r.exit_code == 1 and "clip000.npy: missing" in r.output
+    r = CliRunner().invoke(app, ["corpus", "info", str(tmp_path / "nothing")])
+    assert r.exit_code == 2 and "not a corpus folder" in r.output
