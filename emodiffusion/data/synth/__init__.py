@@ -1,0 +1,7 @@
+"""The synthetic emotional talking-face corpus: eSpeak NG speech in nine emotions, with
+ground-truth ARKit blendshapes from a documented performer (see docs/performer.md).
+
+Entry points: ``generate.generate_corpus`` (the whole corpus, also ``emodiffusion corpus
+synth``), ``clip.render_clip`` (one clip), ``performer.perform`` (a face for given phonemes
+and audio).
+"""
