@@ -9,7 +9,7 @@ COMMANDS = [
     [], ["corpus"], ["corpus", "info"], ["corpus", "validate"], ["corpus", "synth"],
     ["corpus", "import"], ["corpus", "import", "livelinkface"], ["corpus", "import", "beat"],
     ["corpus", "import", "emotalk"], ["corpus", "import", "audio2face"],
-    ["animate"], ["export"], ["render"], ["view"],
+    ["animate"], ["evaluate"], ["export"], ["render"], ["view"],
 ]
 
 
@@ -33,3 +33,21 @@ def test_corpus_info_and_validate_on_a_tiny_corpus(tmp_path):
     assert r.exit_code == 1 and "clip000.npy: missing" in r.output
     r = CliRunner().invoke(app, ["corpus", "info", str(tmp_path / "nothing")])
     assert r.exit_code == 2 and "not a corpus folder" in r.output
+
+
+def test_evaluate_mean_face_writes_json_and_markdown(tmp_path):
+    import json
+
+    from tests.helpers import make_tiny_corpus
+
+    root = make_tiny_corpus(tmp_path / "c", n_clips=12)
+    out = tmp_path / "eval"
+    args = ["evaluate", "--corpus", str(root), "--baseline", "mean-face", "--split", "train", "--seeds", "1",
+            "--out", str(out)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert res["predictor"] == "mean-face" and res["clips"] == 8 and res["summary"]["FBE"]["mean"] > 0
+    assert "| mean-face | 1 |" in out.with_suffix(".md").read_text()
+    r = CliRunner().invoke(app, args)  # no silent overwrite
+    assert r.exit_code == 2 and "already exists" in r.output

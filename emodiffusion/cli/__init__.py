@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from emodiffusion.cli import animate, corpus, corpus_import, synth
+from emodiffusion.cli import animate, corpus, corpus_import, evaluate, synth
 from emodiffusion.cli import export, render
 from emodiffusion.cli import view
 
@@ -17,6 +17,7 @@ app = typer.Typer(
 corpus.app.add_typer(corpus_import.app, name="import")
 corpus.app.command("synth")(synth.synth_command)
 app.command("animate")(animate.animate_command)
+app.command("evaluate")(evaluate.evaluate_command)
 app.add_typer(corpus.app, name="corpus")
 app.command("export")(export.export_command)
 app.command("render")(render.render_command)
