@@ -41,8 +41,9 @@ def run(out: Path, checkpoint: Path, steps: int | None, force: bool) -> int:
     from emodiffusion.pipeline import EmoDiffusionPipeline
 
     if not (checkpoint / "pipeline.json").exists():
-        print(f"error: no checkpoint in {checkpoint}; see the README for the command that trains it", file=sys.stderr)
-        return 2
+        print(f"no checkpoint in {checkpoint} (see the README for the command that trains one); "
+              "showing the synthetic corpus instead", file=sys.stderr)
+        return corpus_only(out / "corpus", force)
     out.mkdir(parents=True, exist_ok=True)
     pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
     rows = []
@@ -81,6 +82,16 @@ def run(out: Path, checkpoint: Path, steps: int | None, force: bool) -> int:
     fileio.write_json(out / "summary.json", rows, overwrite=True)
     print(f"wrote {len(rows)} animations (.csv Live Link Face, .json ARKit) and summary.md to {out}/")
     print(f"view one: emodiffusion view {out}/happy.json --audio {out}/happy.wav")
+    return 0
+
+
+def corpus_only(root: Path, force: bool) -> int:
+    """Without a checkpoint: synthesise a small corpus and print what ``corpus info`` says."""
+    from emodiffusion.data.synth.generate import SynthConfig, generate_corpus
+    from emodiffusion.data.validate import corpus_summary, format_summary
+
+    generate_corpus(root, SynthConfig(clips=36, seed=0), workers=2, overwrite=force)
+    print(format_summary(corpus_summary(root)))
     return 0
 
 

@@ -58,6 +58,7 @@ class Animation:
     values: np.ndarray              # [T, 51] model51 order
     fps: float
     names: tuple = MODEL_51
+    clamped: int = 0                # model outputs outside 0..1 that were brought into range
 
     @property
     def duration(self) -> float:
@@ -163,9 +164,13 @@ class EmoDiffusionPipeline:
 
             env = speech_envelope(audio, SAMPLE_RATE, MODEL_FPS, frames=frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
+        # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
+        # is kept on the result (and printed by the CLI) so nothing is hidden.
+        clamped = int(np.count_nonzero((values < 0.0) | (values > 1.0)))
+        values = np.clip(values, 0.0, 1.0)
         if fps != MODEL_FPS:
             values = resample_fps(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
-        return Animation(values.astype(np.float32), float(fps))
+        return Animation(values.astype(np.float32), float(fps), clamped=clamped)
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"

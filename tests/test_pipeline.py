@@ -78,3 +78,9 @@ def test_bad_audio_is_refused(pipe, tmp_path):
         pipe(junk)
     with pytest.raises(ValueError, match="emotion conditioning"):
         pipe(speech_like(1.0), 16000, emotion="happy")
+
+
+def test_outputs_are_valid_arkit_weights(pipe):
+    anim = pipe(speech_like(2.0), 16000)
+    assert anim.values.min() >= 0.0 and anim.values.max() <= 1.0
+    assert anim.clamped > 0  # the untrained tiny model overshoots; the count says so

@@ -76,5 +76,7 @@ def animate_command(
         out_fps = fps if fps is not None else (60.0 if fmt == "csv" else anim.fps)
         res = export_animation(anim.values, anim.fps, dst, FORMAT_NAME[fmt], overwrite=force, out_fps=out_fps)
         typer.echo(f"{src} -> {res.path} ({res.frames} frames at {res.fps:g} fps, {anim.duration:.2f} s)")
+        if anim.clamped:
+            typer.echo(f"  note: {anim.clamped} model output value(s) outside 0..1 were clamped into range")
     if failures:
         raise typer.Exit(1)
