@@ -60,26 +60,29 @@ def main() -> None:
         renderer.frame(values[k])
         per_frame.append(time.perf_counter() - start)
 
-    whole = []
+    whole = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         wav = Path(tmp) / "speech.wav"
         sr = 16000
         t = np.arange(sr * SECONDS) / sr
         fileio.write_wav(wav, (0.2 * np.sin(2 * np.pi * 180 * t)).astype(np.float32), sr)
         for run in range(args.runs):
-            out = Path(tmp) / f"preview{run}.mp4"
-            start = time.perf_counter()
-            render_video(values, FPS, out, audio=wav, view=view)
-            whole.append(time.perf_counter() - start)
-            size_bytes = out.stat().st_size
+            for workers in (1, 2):  # interleaved, so both see the same machine load
+                out = Path(tmp) / f"preview{run}-{workers}.mp4"
+                start = time.perf_counter()
+                render_video(values, FPS, out, audio=wav, view=view, workers=workers)
+                whole[workers].append(time.perf_counter() - start)
+                size_bytes = out.stat().st_size
 
     frame_ms = statistics.median(per_frame) * 1000
-    total_s = statistics.median(whole)
+    total_1, total_s = statistics.median(whole[1]), statistics.median(whole[2])
     print(f"machine: {platform.processor() or platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores")
     print(f"view: {args.size}x{args.size}, supersample {args.supersample}")
     print(f"one frame rasterised: median {frame_ms:.0f} ms over {len(per_frame)} frames")
-    print(f"render_video, {frames} frames ({SECONDS} s) + audio: median {total_s:.1f} s over {args.runs} runs "
-          f"({SECONDS / total_s:.2f}x real time), {size_bytes} bytes")
+    print(f"render_video, {frames} frames ({SECONDS} s) + audio, 1 worker: median {total_1:.1f} s over {args.runs} runs")
+    print(f"render_video, {frames} frames ({SECONDS} s) + audio, 2 workers: median {total_s:.1f} s over {args.runs} runs "
+          f"({SECONDS / total_s:.2f}x real time; {total_1 / total_s:.2f}x faster than 1 worker), {size_bytes} bytes")
+    print(f"load average during the runs: {__import__('os').getloadavg()}")
 
 
 if __name__ == "__main__":

@@ -86,3 +86,16 @@ def test_render_refuses_bad_input(tmp_path):
     with pytest.raises(ValueError, match="NaN"):
         render_video(bad, 25, tmp_path / "x.mp4", view=View(size=32))
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_parallel_frames_equal_serial_frames():
+    from emodiffusion.export.render import View, frames
+
+    rng = np.random.default_rng(1)
+    values = rng.uniform(0, 1, (6, 51)).astype(np.float32)
+    view = View(size=64, supersample=1)
+    serial = list(frames(values, view, workers=1))
+    parallel = list(frames(values, view, workers=2))
+    assert len(parallel) == 6
+    for a, b in zip(serial, parallel):
+        np.testing.assert_array_equal(a, b)

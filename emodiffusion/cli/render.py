@@ -19,6 +19,7 @@ def render_command(
     fps: Optional[float] = typer.Option(None, "--fps", help="frame rate of an .npy input (default 25)"),
     size: int = typer.Option(512, "--size", help="width and height in pixels (even)"),
     supersample: int = typer.Option(1, "--supersample", help="render at N x the size and average down (smoother, N*N slower)"),
+    workers: int = typer.Option(2, "--workers", help="processes that rasterise frames in parallel"),
     force: bool = typer.Option(False, "--force", help="replace OUT if it exists"),
 ) -> None:
     """Render the animation on the built-in head with software rasterisation (CPU only)."""
@@ -32,7 +33,7 @@ def render_command(
         with typer.progressbar(length=len(anim.values), label="rendering", file=None) as bar:
             notes = render_video(anim.values, anim.fps, output, audio=audio, overwrite=force,
                                  view=View(size=size, supersample=supersample),
-                                 progress=lambda done, total: bar.update(1))
+                                 progress=lambda done, total: bar.update(1), workers=workers)
     except (ExportError, BlendshapeNameError, OutputExistsError, ValueError, OSError) as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(1)

@@ -120,9 +120,37 @@ class HeadRenderer:
         return (np.clip(image, 0.0, 1.0) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
 
 
+_WORKER_RENDERER: "HeadRenderer | None" = None
+
+
+def _init_worker(view: View) -> None:
+    global _WORKER_RENDERER
+    _WORKER_RENDERER = HeadRenderer(view)
+
+
+def _render_in_worker(weights: np.ndarray) -> np.ndarray:
+    return _WORKER_RENDERER.frame(weights)
+
+
+def frames(values: np.ndarray, view: View = View(), workers: int = 1):
+    """The pictures of ``values`` [T, 51], in order; ``workers`` > 1 rasterises in parallel."""
+    if workers <= 1 or len(values) < 2 * workers:
+        renderer = HeadRenderer(view)
+        for weights in values:
+            yield renderer.frame(weights)
+        return
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(view,)) as pool:
+        yield from pool.imap(_render_in_worker, list(values), chunksize=4)
+
+
 def render_video(values51: np.ndarray, fps: float, path, *, audio=None, overwrite: bool = False,
-                 view: View = View(), progress=None) -> list[str]:
-    """Encode the animation on the built-in head as H.264 MP4, with ``audio`` muxed in as AAC."""
+                 view: View = View(), progress=None, workers: int = 2) -> list[str]:
+    """Encode the animation on the built-in head as H.264 MP4, with ``audio`` muxed in as AAC.
+
+    Frames are rasterised by ``workers`` processes (the rasteriser is the slow part) and encoded
+    in order by this one."""
     import av
     from fractions import Fraction
 
@@ -137,7 +165,6 @@ def render_video(values51: np.ndarray, fps: float, path, *, audio=None, overwrit
         audio_s, anim_s = len(samples) / AUDIO_RATE, len(values) / fps
         if abs(audio_s - anim_s) > 1.0 / fps:
             notes.append(f"audio lasts {audio_s:.2f} s, the animation {anim_s:.2f} s; both are kept whole")
-    renderer = HeadRenderer(view)
     rate = Fraction(fps).limit_denominator(1001)
     fileio.check_writable(path, overwrite)
     with fileio.atomic_path(path, overwrite=overwrite) as tmp:
@@ -150,8 +177,8 @@ def render_video(values51: np.ndarray, fps: float, path, *, audio=None, overwrit
             if samples is not None:
                 sound = container.add_stream("aac", rate=AUDIO_RATE)
                 sound.layout = "mono"
-            for k, weights in enumerate(values):
-                frame = av.VideoFrame.from_ndarray(renderer.frame(weights), format="rgb24")
+            for k, picture in enumerate(frames(values, view, workers)):
+                frame = av.VideoFrame.from_ndarray(picture, format="rgb24")
                 frame.pts = k
                 frame.time_base = 1 / rate
                 for packet in video.encode(frame):

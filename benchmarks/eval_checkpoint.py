@@ -1,0 +1,97 @@
+"""The shipped checkpoint's figures on a corpus's test split (the Model issue's closing note).
+
+    .venv/bin/python benchmarks/eval_checkpoint.py --corpus SYNTH [--checkpoint DIR] [--seeds 3]
+        [--out benchmarks/results/checkpoint_eval]
+
+Reports (1) the VAE's reconstruction error per region (encode the ground truth, decode the mean
+latent: mean absolute error and FBE-style L2 per region), and (2) the full pipeline's errors from
+audio alone (mouth-region FBE, upper-face EBE and mean absolute error) next to the trivial
+baseline, the per-emotion mean face (given the true label). Writes JSON and Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from emodiffusion import fileio, metrics
+from emodiffusion.blendshapes import DEFAULT_REGIONS
+from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+from emodiffusion.data.corpus import Corpus
+from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
+from emodiffusion.pipeline import EmoDiffusionPipeline
+
+
+def region_errors(preds, gts) -> dict:
+    up, mo = list(DEFAULT_REGIONS.upper), list(DEFAULT_REGIONS.mouth)
+    mae = lambda idx: float(np.mean([np.abs(p[:, idx] - g[:, idx]).mean() for p, g in zip(preds, gts)]))
+    return {
+        "mouth_FBE": metrics.fbe(preds, gts, mo), "upper_FBE": metrics.fbe(preds, gts, up),
+        "mouth_MAE": mae(mo), "upper_MAE": mae(up),
+        "EBE": metrics.ebe(preds, gts), "EBE_upper": metrics.ebe(preds, gts, up),
+        "FBE": metrics.fbe(preds, gts), "FDD": metrics.fdd(preds, gts)["abs"],
+    }
+
+
+@torch.no_grad()
+def vae_reconstruction(pipe, gts) -> dict:
+    vae = pipe.model.vae.eval()
+    recs = []
+    for g in gts:
+        x = torch.from_numpy(g)[None]
+        mask = torch.ones(1, g.shape[0], dtype=torch.bool)
+        recs.append(vae.decode(vae.encode(x, mask), mask)[0].numpy())
+    return region_errors(recs, gts)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--corpus", type=Path, required=True)
+    p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    p.add_argument("--split", default="test")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results/checkpoint_eval"))
+    a = p.parse_args(argv)
+    corpus = Corpus(a.corpus)
+    recs = corpus.split(a.split)[: a.limit]
+    gts = [corpus.load_blendshapes(r) for r in recs]
+    audios = [corpus.load_audio(r) for r in recs]
+    pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
+    t0 = time.perf_counter()
+    vae = vae_reconstruction(pipe, gts)
+    per_seed = []
+    for seed in range(a.seeds):
+        preds = [pipe(au, 16000, seed=seed, steps=a.steps).values[: g.shape[0]] for au, g in zip(audios, gts)]
+        preds = [np.concatenate([pr, np.repeat(pr[-1:], g.shape[0] - pr.shape[0], 0)]) if pr.shape[0] < g.shape[0] else pr
+                 for pr, g in zip(preds, gts)]
+        per_seed.append(region_errors(preds, gts))
+    base = MeanFaceBaseline.fit(corpus)
+    floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
+    pipeline = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
+    result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
+              "checkpoint": str(a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
+              "vae_reconstruction": vae, "pipeline": pipeline, "mean_face": floor,
+              "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
+    keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]
+    lines = [f"# Checkpoint on {a.corpus} ({a.split}, {len(recs)} clips)", "",
+             "| | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys),
+             "| VAE reconstruction | " + " | ".join(f"{vae[k]:.4f}" for k in keys) + " |",
+             f"| pipeline from audio ({a.seeds} seeds, mean ± 95%) | "
+             + " | ".join(f"{pipeline[k]['mean']:.4f} ± {pipeline[k]['ci95']:.4f}" for k in keys) + " |",
+             "| per-emotion mean face (true label) | " + " | ".join(f"{floor[k]:.4f}" for k in keys) + " |", "",
+             f"{result['machine']}; {result['seconds']:.0f} s."]
+    fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)
+    fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
