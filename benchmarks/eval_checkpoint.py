@@ -49,6 +49,13 @@ def vae_reconstruction(pipe, gts) -> dict:
     return region_errors(recs, gts)
 
 
+def _predict(pipe, audio, frames, seed, temperature, steps):
+    y = pipe(audio, 16000, seed=seed, steps=steps, temperature=temperature).values
+    if y.shape[0] < frames:
+        y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
+    return y[:frames]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, required=True)
@@ -57,6 +64,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--temperatures", default="1,0", help="starting-noise scales to report (1 = plain sampling)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/checkpoint_eval"))
     a = p.parse_args(argv)
     corpus = Corpus(a.corpus)
@@ -66,25 +74,26 @@ def main(argv=None) -> int:
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     t0 = time.perf_counter()
     vae = vae_reconstruction(pipe, gts)
-    per_seed = []
-    for seed in range(a.seeds):
-        preds = [pipe(au, 16000, seed=seed, steps=a.steps).values[: g.shape[0]] for au, g in zip(audios, gts)]
-        preds = [np.concatenate([pr, np.repeat(pr[-1:], g.shape[0] - pr.shape[0], 0)]) if pr.shape[0] < g.shape[0] else pr
-                 for pr, g in zip(preds, gts)]
-        per_seed.append(region_errors(preds, gts))
+    pipelines = {}
+    for temp in [float(x) for x in a.temperatures.split(",")]:
+        per_seed = []
+        for seed in range(a.seeds if temp > 0 else 1):  # temperature 0 does not depend on the seed
+            preds = [_predict(pipe, au, g.shape[0], seed, temp, a.steps) for au, g in zip(audios, gts)]
+            per_seed.append(region_errors(preds, gts))
+        pipelines[temp] = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
     base = MeanFaceBaseline.fit(corpus)
     floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
-    pipeline = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
     result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
               "checkpoint": str(a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
-              "vae_reconstruction": vae, "pipeline": pipeline, "mean_face": floor,
+              "vae_reconstruction": vae, "pipeline": {str(t): v for t, v in pipelines.items()}, "mean_face": floor,
               "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
     keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]
     lines = [f"# Checkpoint on {a.corpus} ({a.split}, {len(recs)} clips)", "",
              "| | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys),
              "| VAE reconstruction | " + " | ".join(f"{vae[k]:.4f}" for k in keys) + " |",
-             f"| pipeline from audio ({a.seeds} seeds, mean ± 95%) | "
-             + " | ".join(f"{pipeline[k]['mean']:.4f} ± {pipeline[k]['ci95']:.4f}" for k in keys) + " |",
+             *[f"| pipeline from audio, temperature {t:g} ({pl['FBE']['n']} seed(s), mean ± 95%) | "
+               + " | ".join(f"{pl[k]['mean']:.4f}" + (f" ± {pl[k]['ci95']:.4f}" if pl[k]['n'] > 1 else "") for k in keys) + " |"
+               for t, pl in pipelines.items()],
              "| per-emotion mean face (true label) | " + " | ".join(f"{floor[k]:.4f}" for k in keys) + " |", "",
              f"{result['machine']}; {result['seconds']:.0f} s."]
     fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)

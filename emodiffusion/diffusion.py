@@ -78,13 +78,16 @@ class NoiseSchedule:
     @torch.no_grad()
     def ddim_sample(self, eps_fn: EpsFn, shape: tuple[int, ...], *, steps: int | None = None,
                     eta: float | None = None, generator: torch.Generator | None = None,
-                    device=None, dtype=torch.float32, z_T: torch.Tensor | None = None) -> torch.Tensor:
+                    device=None, dtype=torch.float32, z_T: torch.Tensor | None = None,
+                    clip_z0: float | None = None) -> torch.Tensor:
         """Run DDIM from pure noise (or ``z_T``) to z_0.
 
         ``eps_fn(z_t, t)`` predicts the noise; eta = 0 is deterministic given the starting noise,
-        eta = 1 matches DDPM's variance. All randomness comes from ``generator``.
+        eta = 1 matches DDPM's variance. ``clip_z0`` (0 / None = off) clamps each z_0 estimate to
+        [-c, c] and re-derives the noise from it. All randomness comes from ``generator``.
         """
         eta = self.cfg.eta if eta is None else eta
+        clip_z0 = self.cfg.clip_z0 if clip_z0 is None else clip_z0
         if eta < 0:
             raise ValueError(f"eta must be >= 0, got {eta}")
         z = z_T if z_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
@@ -96,6 +99,9 @@ class NoiseSchedule:
             a_t = float(abar[t])
             a_prev = float(abar[ts[i + 1]]) if i + 1 < len(ts) else 1.0
             z0_hat = (z - (1 - a_t) ** 0.5 * eps) / a_t ** 0.5
+            if clip_z0:  # keep the z_0 estimate in the range the (normalised) latents occupy
+                z0_hat = z0_hat.clamp(-clip_z0, clip_z0)
+                eps = (z - a_t ** 0.5 * z0_hat) / (1 - a_t) ** 0.5
             sigma = eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
             direction = max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
             z = a_prev ** 0.5 * z0_hat + direction

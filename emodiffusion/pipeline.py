@@ -37,6 +37,7 @@ class PipelineSettings:
     window_frames: int = 100        # the training crop length
     overlap_frames: int = 25        # 1 s of crossfade between windows
     steps: int = 50                 # DDIM steps
+    temperature: float = 1.0        # scale of DDIM's starting noise (0: one central animation)
     silence_gate: bool = True
     silence_floor_db: float = -50.0
     batch_windows: int = 16         # windows generated together
@@ -97,6 +98,14 @@ class EmoDiffusionPipeline:
                 raise ValueError(f"{settings_path}: not valid JSON ({exc})") from None
         return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device)
 
+    @classmethod
+    def from_run(cls, run_dir: str | Path, *, window_frames: int = 100, **settings) -> "EmoDiffusionPipeline":
+        """The model a finished ``emodiffusion train`` run wrote (``<out_dir>/emodiffusion``)."""
+        from emodiffusion.models.pipeline import load_emodiffusion
+
+        stem = Path(run_dir) / MODEL_STEM
+        return cls(load_emodiffusion(stem), PipelineSettings(window_frames=window_frames, **settings))
+
     def save_pretrained(self, folder: str | Path, *, overwrite: bool = False) -> Path:
         from emodiffusion.checkpoint import save_module
 
@@ -121,7 +130,7 @@ class EmoDiffusionPipeline:
     @torch.no_grad()
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
-                 guidance_scale: float | None = None,
+                 guidance_scale: float | None = None, temperature: float | None = None,
                  max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
         audio = self.load(source, sample_rate, max_duration=max_duration)
         hop = int(SAMPLE_RATE / MODEL_FPS)
@@ -155,7 +164,8 @@ class EmoDiffusionPipeline:
                 kw = {"emotion": torch.full((len(chunk),), emo_t, dtype=torch.long),
                       "intensity": torch.full((len(chunk),), inten_t)}
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
-                                       steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale, **kw)
+                                       steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
+                                       temperature=s.temperature if temperature is None else temperature, **kw)
             y = y.float().cpu().numpy()
             outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
         values = join_windows(windows, outputs, frames)

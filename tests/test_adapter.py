@@ -9,6 +9,16 @@ from emodiffusion.models.denoiser import LatentDenoiser
 from emodiffusion.models.layers import freeze
 from emodiffusion.models.vae import MotionVAE
 
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)
 
 
@@ -38,7 +48,7 @@ def test_adapter_learns_to_classify():
     x = torch.rand(len(labels), 8, 19) * 0.1
     x[torch.arange(len(labels)), :, labels] += 1.0
     opt = torch.optim.Adam(ad.parameters(), lr=3e-3)
-    for _ in range(80):
+    for _ in range(50):
         opt.zero_grad()
         ad.loss(x, None, labels)["loss"].backward()
         opt.step()
@@ -99,3 +109,27 @@ def test_frozen_modules_required():
         upper_denoiser_loss(schedule=NoiseSchedule(), eps_pred=torch.zeros(1, 1, 16), noise=torch.zeros(1, 1, 16),
                             z_t=torch.zeros(1, 1, 16), t=torch.tensor([1]), upper_vae=vae, adapter=freeze(tiny_adapter()),
                             mask=torch.ones(1, 3, dtype=torch.bool), emotion=torch.tensor([1]))
+
+
+def test_weighted_cross_entropy_and_alpha_bar_weighting():
+    logits = torch.randn(3, NUM_EMOTIONS)
+    labels = torch.tensor([1, 2, -1])
+    w = torch.tensor([3.0, 1.0, 100.0])  # the unlabelled clip's weight must not count
+    per = torch.nn.functional.cross_entropy(logits[:2], labels[:2], reduction="none")
+    got = labelled_cross_entropy(logits, labels, w)["loss"].item()
+    assert got == pytest.approx(((3 * per[0] + per[1]) / 4).item(), rel=1e-6)
+    # alpha_bar: a clip at the noisiest step counts ~abar_999 / abar_0 as much as one at t = 0
+    torch.manual_seed(0)
+    vae = freeze(MotionVAE(19, VAEConfig(latent_dim=16, transformer=TINY)))
+    adapter = freeze(tiny_adapter())
+    sched = NoiseSchedule()
+    z = torch.randn(2, 1, 16)
+    args = dict(schedule=sched, eps_pred=torch.zeros(2, 1, 16), noise=torch.zeros(2, 1, 16), z_t=z,
+                t=torch.tensor([0, 999]), upper_vae=vae, adapter=adapter, mask=torch.ones(2, 5, dtype=torch.bool),
+                emotion=torch.tensor([4, 4]))
+    uniform = upper_denoiser_loss(**args, apt_weighting="uniform")["apt"].item()
+    weighted = upper_denoiser_loss(**args, apt_weighting="alpha_bar")["apt"].item()
+    only_t0 = upper_denoiser_loss(**{**args, "emotion": torch.tensor([4, -1])}, apt_weighting="uniform")["apt"].item()
+    assert weighted == pytest.approx(only_t0, rel=0.02) and uniform != pytest.approx(weighted, rel=1e-3)
+    with pytest.raises(ValueError, match="apt_weighting"):
+        upper_denoiser_loss(**args, apt_weighting="snr")

@@ -9,7 +9,7 @@ COMMANDS = [
     [], ["corpus"], ["corpus", "info"], ["corpus", "validate"], ["corpus", "synth"],
     ["corpus", "import"], ["corpus", "import", "livelinkface"], ["corpus", "import", "beat"],
     ["corpus", "import", "emotalk"], ["corpus", "import", "audio2face"],
-    ["animate"], ["evaluate"], ["export"], ["render"], ["view"],
+    ["animate"], ["evaluate"], ["export"], ["render"], ["view"], ["train"],
 ]
 
 

@@ -5,6 +5,15 @@ from emodiffusion.diffusion import NoiseSchedule, classifier_free_guidance, epsi
 from emodiffusion.models.config import ConfigError, DiffusionConfig
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.mark.parametrize("schedule", ["linear", "scaled_linear"])
 def test_schedule_endpoints_and_alpha_bar(schedule):
     s = NoiseSchedule(DiffusionConfig(schedule=schedule))
@@ -116,3 +125,17 @@ def test_config_rejects_bad_values():
         DiffusionConfig(schedule="cosine").validate()
     with pytest.raises(ConfigError, match="sample_steps"):
         DiffusionConfig(sample_steps=2000).validate()
+
+
+def test_ddim_clip_z0_bounds_the_estimate():
+    s = NoiseSchedule()
+    z0 = torch.full((2, 1, 4), 0.5, dtype=torch.float64)
+    # a wide clip leaves the oracle's answer alone; a narrow one caps it
+    wide = s.ddim_sample(_oracle(s, z0), z0.shape, steps=20, clip_z0=3.0, dtype=torch.float64,
+                         generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(wide, z0, atol=1e-6)
+    narrow = s.ddim_sample(_oracle(s, z0), z0.shape, steps=20, clip_z0=0.2, dtype=torch.float64,
+                           generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(narrow, torch.full_like(z0, 0.2), atol=1e-6)
+    with pytest.raises(ConfigError, match="clip_z0"):
+        DiffusionConfig(clip_z0=-1.0).validate()

@@ -84,3 +84,12 @@ def test_outputs_are_valid_arkit_weights(pipe):
     anim = pipe(speech_like(2.0), 16000)
     assert anim.values.min() >= 0.0 and anim.values.max() <= 1.0
     assert anim.clamped > 0  # the untrained tiny model overshoots; the count says so
+
+
+def test_temperature_zero_is_one_central_animation(pipe):
+    audio = speech_like(1.0)
+    a = pipe(audio, 16000, seed=1, temperature=0.0).values
+    b = pipe(audio, 16000, seed=2, temperature=0.0).values
+    np.testing.assert_array_equal(a, b)  # the seed no longer matters
+    with pytest.raises(ValueError, match="temperature"):
+        pipe(audio, 16000, temperature=-1.0)

@@ -6,6 +6,15 @@ from emodiffusion.models.config import ConfigError, DualVAEConfig, TransformerCo
 from emodiffusion.models.vae import DualVAE, MotionVAE
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def tiny_vae_cfg(**kw) -> VAEConfig:
     return VAEConfig(latent_dim=16, transformer=TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0), **kw)
 
@@ -66,9 +75,9 @@ def test_vae_learns_to_reconstruct():
     vae = MotionVAE(4, tiny_vae_cfg(kl_weight=1e-6)).train()
     t = torch.linspace(0, 1, 10)
     x = torch.stack([torch.stack([torch.sin(6 * t + p)] * 4, -1) * 0.5 + 0.5 for p in (0.0, 1.5)])
-    opt = torch.optim.Adam(vae.parameters(), lr=3e-3)
+    opt = torch.optim.Adam(vae.parameters(), lr=5e-3)
     first = vae.loss(x)["rec"].item()
-    for _ in range(150):
+    for _ in range(80):
         opt.zero_grad()
         vae.loss(x)["total"].backward()
         opt.step()

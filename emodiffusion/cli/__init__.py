@@ -7,6 +7,7 @@ import typer
 from emodiffusion.cli import animate, corpus, corpus_import, evaluate, synth
 from emodiffusion.cli import export, render
 from emodiffusion.cli import view
+from emodiffusion.train.cli import train_command
 
 app = typer.Typer(
     help="EmoDiffusion: speech -> emotional ARKit blendshape animation.",
@@ -22,6 +23,7 @@ app.add_typer(corpus.app, name="corpus")
 app.command("export")(export.export_command)
 app.command("render")(render.render_command)
 app.command("view")(view.view_command)
+app.command("train")(train_command)
 
 
 def main() -> None:

@@ -36,6 +36,7 @@ def animate_command(
     fps: Optional[float] = typer.Option(None, "--fps", help="25, 30 or 60 (default: 25; Live Link Face CSV: 60)"),
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps (default from the checkpoint: 50)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
+    temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), 0 one central animation"),
     emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion (needs an emotion-conditioned checkpoint)"),
     intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
@@ -68,7 +69,8 @@ def animate_command(
     failures = 0
     for src, dst in zip(audio, targets):
         try:
-            anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration)
+            anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
+                        temperature=temperature)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1

@@ -51,10 +51,13 @@ class EmotionAdapter(nn.Module):
         return labelled_cross_entropy(self(motion, mask), emotion)
 
 
-def labelled_cross_entropy(logits: torch.Tensor, emotion: torch.Tensor) -> dict[str, torch.Tensor]:
+def labelled_cross_entropy(logits: torch.Tensor, emotion: torch.Tensor,
+                           weights: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """{"loss", "accuracy", "count"} over clips with a label; unlabelled (-1) ones are left out.
 
-    With no labelled clip the loss is an exact zero that still belongs to the graph.
+    ``weights`` [B] (optional) weight each clip's cross-entropy: loss = sum(w ce) / sum(w) over
+    the labelled clips. With no labelled clip the loss is an exact zero that still belongs to the
+    graph.
     """
     labelled = emotion >= 0
     count = labelled.sum()
@@ -62,9 +65,17 @@ def labelled_cross_entropy(logits: torch.Tensor, emotion: torch.Tensor) -> dict[
         zero = logits.sum() * 0.0
         return {"loss": zero, "accuracy": zero.detach(), "count": count}
     sel_logits, sel_labels = logits[labelled], emotion[labelled]
-    loss = F.cross_entropy(sel_logits, sel_labels)
+    per_clip = F.cross_entropy(sel_logits, sel_labels, reduction="none")
+    if weights is None:
+        loss = per_clip.mean()
+    else:
+        w = weights[labelled].to(per_clip.dtype)
+        loss = (w * per_clip).sum() / w.sum().clamp_min(1e-12)
     accuracy = (sel_logits.argmax(dim=-1) == sel_labels).float().mean()
     return {"loss": loss, "accuracy": accuracy, "count": count}
+
+
+APT_WEIGHTINGS = ("uniform", "alpha_bar")
 
 
 def upper_denoiser_loss(
@@ -82,15 +93,24 @@ def upper_denoiser_loss(
     lambda_apt: float = 10.0,
     upper_channels: list[int] | None = None,
     to_vae_latent=None,
+    apt_weighting: str = "uniform",
 ) -> dict[str, torch.Tensor]:
     """L_upper = lambda_lat * L_lat + lambda_apt * L_apt (eq. 6).
 
     ``eps_pred`` is the denoiser's output for ``z_t`` at steps ``t``; ``mask`` [B, L] gives the
     frames to decode. ``upper_channels`` selects the upper face from the decoding when the VAE
     covers more (the single-VAE ablation). ``to_vae_latent`` maps the diffusion's (normalised)
-    latent back to the VAE's scale before decoding (identity if None). ``upper_vae`` and ``adapter`` must be frozen (see ``layers.freeze``): this
-    refuses them otherwise, since their weights would silently drift.
+    latent back to the VAE's scale before decoding (identity if None). ``upper_vae`` and
+    ``adapter`` must be frozen (see ``layers.freeze``): this refuses them otherwise, since their
+    weights would silently drift.
+
+    ``apt_weighting``: "uniform" averages L_apt over the clips as eq. 5 is written; "alpha_bar"
+    weights each clip by abar_t (so the noisiest steps, where the z_0 estimate divides by
+    sqrt(abar_t) ~ 0.07, count little). Neither helps when the adapter cannot read the VAE's
+    decodings; see docs/model.md for the measured runs.
     """
+    if apt_weighting not in APT_WEIGHTINGS:
+        raise ValueError(f"apt_weighting must be one of {', '.join(APT_WEIGHTINGS)}, got {apt_weighting!r}")
     for name, module in (("upper_vae", upper_vae), ("adapter", adapter)):
         if any(p.requires_grad for p in module.parameters()):
             raise ValueError(f"{name} must be frozen for L_apt (call emodiffusion.models.layers.freeze on it)")
@@ -103,7 +123,8 @@ def upper_denoiser_loss(
         motion = upper_vae.decode(z0_hat, mask)
         if upper_channels is not None:
             motion = motion[..., list(upper_channels)]
-        ce = labelled_cross_entropy(adapter(motion, mask), emotion)
+        weights = schedule.alphas_cumprod.to(eps_pred.device)[t].float() if apt_weighting == "alpha_bar" else None
+        ce = labelled_cross_entropy(adapter(motion, mask), emotion, weights)
         out.update(apt=ce["loss"], apt_accuracy=ce["accuracy"], apt_count=ce["count"])
         out["total"] = lambda_lat * lat + lambda_apt * ce["loss"]
     else:

@@ -184,6 +184,7 @@ class DiffusionConfig(_JsonMixin):
     sample_steps: int = 50
     eta: float = 0.0
     guidance_scale: float = 1.0       # classifier-free guidance on the emotion condition (1 = off)
+    clip_z0: float = 0.0              # DDIM: clamp z_0 estimates to [-c, c] (normalised latents); 0 = off
 
     def validate(self, where: str = "diffusion") -> None:
         _check(self.schedule in ("linear", "scaled_linear"), f"{where}.schedule", f"must be 'linear' or 'scaled_linear', got {self.schedule!r}")
@@ -192,6 +193,7 @@ class DiffusionConfig(_JsonMixin):
         _check(isinstance(self.sample_steps, int) and 1 <= self.sample_steps <= self.train_steps, f"{where}.sample_steps",
                f"must be an int in [1, train_steps={self.train_steps}]")
         _check(self.eta >= 0, f"{where}.eta", "must be >= 0")
+        _check(self.clip_z0 >= 0, f"{where}.clip_z0", "must be >= 0 (0 = off)")
 
 
 @dataclass

@@ -65,8 +65,14 @@ class EmoDiffusion(nn.Module):
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
-                 generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T])."""
+                 generator: torch.Generator | None = None,
+                 temperature: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+        """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]).
+
+        ``temperature`` scales the starting noise of DDIM: 1 samples the learned distribution
+        (diverse: blinks and gaze differ per seed), 0 starts every region from z_T = 0 and gives
+        one central, deterministic animation per audio (closer to the average face).
+        """
         was_training = self.training
         self.eval()
         try:
@@ -77,9 +83,14 @@ class EmoDiffusion(nn.Module):
             for part, denoiser in self.denoisers.items():
                 def eps_fn(z_t, t, denoiser=denoiser):
                     return denoiser.guided(z_t, t, cond, mask, emotion, intensity, scale)
-                z = self.schedule.ddim_sample(
-                    eps_fn, (audio.shape[0], v.latent_tokens, v.latent_dim), steps=steps, eta=eta,
-                    generator=generator, device=audio.device, dtype=cond.dtype)
+                shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
+                z_T = None
+                if temperature != 1.0:
+                    if temperature < 0:
+                        raise ValueError(f"temperature must be >= 0, got {temperature}")
+                    z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
+                z = self.schedule.ddim_sample(eps_fn, shape, steps=steps, eta=eta, generator=generator,
+                                              device=audio.device, dtype=cond.dtype, z_T=z_T)
                 latents[part] = self.latent_norm[part].denormalize(z)
             return self.vae.decode(latents, mask), mask
         finally:

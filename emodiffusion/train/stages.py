@@ -1,0 +1,248 @@
+"""The three training stages of the paper, each a loss module plus what it trains and exports.
+
+    vae       the dual VAE on blendshapes (MSE + KL)                 -> <out>/vae/model
+    adapter   F_apt on ground-truth upper-face motion (labelled clips) -> <out>/adapter/model
+    denoiser  tau_theta + one denoiser per part; VAE and adapter frozen;
+              upper: L_upper = lambda_lat L_lat + lambda_apt L_apt, mouth: L_lat
+                                                                      -> <out>/emodiffusion (the whole model)
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from emodiffusion.audio.augment import augment_clip
+from emodiffusion.blendshapes import FaceRegions
+from emodiffusion.checkpoint import load_module, save_module
+from emodiffusion.data.corpus import CorpusError
+from emodiffusion.data.dataset import ClipDataset, collate_clips
+from emodiffusion.models.adapter import EmotionAdapter, upper_denoiser_loss
+from emodiffusion.models.layers import freeze
+from emodiffusion.models.pipeline import EmoDiffusion
+from emodiffusion.models.vae import DualVAE
+from emodiffusion.train.config import RunConfig
+
+KIND_VAE, KIND_ADAPTER, KIND_MODEL = "dual_vae", "emotion_adapter", "emodiffusion"
+
+
+def stage_model_path(out_dir: Path, stage: str) -> Path:
+    return out_dir / "emodiffusion" if stage == "denoiser" else out_dir / stage / "model"
+
+
+class VAELoss(nn.Module):
+    def __init__(self, vae: DualVAE):
+        super().__init__()
+        self.vae = vae
+
+    def forward(self, batch: dict, generator: torch.Generator) -> dict:
+        return self.vae.loss(batch["blendshapes"], batch["mask"], generator=generator)
+
+
+class AdapterLoss(nn.Module):
+    def __init__(self, adapter: EmotionAdapter, vae_cfg_regions):
+        super().__init__()
+        self.adapter = adapter
+        self.regions = vae_cfg_regions
+
+    def forward(self, batch: dict, generator: torch.Generator) -> dict:
+        upper, _ = self.regions.split(batch["blendshapes"])
+        out = self.adapter.loss(upper, batch["mask"], batch["emotion"])
+        return {"total": out["loss"], "accuracy": out["accuracy"], "labelled": out["count"].float()}
+
+
+class DenoiserLoss(nn.Module):
+    """Trains the audio encoder's trainable part and every part's denoiser."""
+
+    def __init__(self, model: EmoDiffusion, lambda_lat: float, lambda_apt: float, apt_weighting: str = "uniform"):
+        super().__init__()
+        self.model = model
+        self.lambda_lat, self.lambda_apt, self.apt_weighting = lambda_lat, lambda_apt, apt_weighting
+        freeze(model.vae)
+        freeze(model.adapter)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.model.vae.eval()      # frozen parts never run dropout
+        self.model.adapter.eval()
+        return self
+
+    def forward(self, batch: dict, generator: torch.Generator) -> dict:
+        m = self.model
+        mask, frames = batch["mask"], batch["blendshapes"]
+        enc = m.audio_encoder
+        if "features" in batch:  # frozen features from the dataset's cache
+            feats, audio_mask = batch["features"], mask
+        else:
+            spf = round(enc.sample_rate / enc.fps)
+            feats, audio_mask = enc.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
+        cond = enc.project(feats, audio_mask)
+        with torch.no_grad():
+            z0 = {part: m.latent_norm[part].normalize(z) for part, z in m.vae.encode(frames, mask).items()}
+        emotion, intensity = batch["emotion"], batch["intensity"]
+        out: dict[str, torch.Tensor] = {}
+        total = frames.new_zeros(())
+        for part, denoiser in m.denoisers.items():
+            t, noise, z_t = m.schedule.training_targets(z0[part], generator=generator)
+            cond_emotion = denoiser.drop_conditions(emotion, generator=generator) if denoiser.emotion is not None else None
+            eps = denoiser(z_t, t, cond, audio_mask, cond_emotion, intensity)
+            if part in ("upper", "full") and self.lambda_apt > 0:
+                upper_channels = list(m.vae.regions.upper) if part == "full" else None
+                losses = upper_denoiser_loss(schedule=m.schedule, eps_pred=eps, noise=noise, z_t=z_t, t=t,
+                                             upper_vae=m.vae.parts[part], adapter=m.adapter, mask=mask,
+                                             emotion=emotion, lambda_lat=self.lambda_lat, lambda_apt=self.lambda_apt,
+                                             upper_channels=upper_channels,
+                                             to_vae_latent=m.latent_norm[part].denormalize,
+                                             apt_weighting=self.apt_weighting)
+                out[f"{part}/lat"], out[f"{part}/apt"] = losses["lat"], losses["apt"]
+                part_total = losses["total"]
+            else:
+                lat = ((eps - noise) ** 2).mean()
+                out[f"{part}/lat"] = lat
+                part_total = self.lambda_lat * lat
+            total = total + part_total
+        out["total"] = total
+        return out
+
+
+@torch.no_grad()
+def fit_latent_normalizers(model: EmoDiffusion, dataset: ClipDataset, device, batch_size: int = 64) -> None:
+    """Measure the frozen VAE's latents of every training clip (first ``max_frames`` frames,
+    deterministic) and fit each part's normaliser to them."""
+    model.vae.eval()
+    saved = dataset.crop
+    dataset.crop = "start"
+    try:
+        per_part: dict[str, list[torch.Tensor]] = {p: [] for p in model.vae.part_names}
+        for i in range(0, len(dataset), batch_size):
+            batch = collate_clips([dataset[j] for j in range(i, min(i + batch_size, len(dataset)))])
+            z = model.vae.encode(batch["blendshapes"].to(device), batch["mask"].to(device))
+            for part, value in z.items():
+                per_part[part].append(value)
+    finally:
+        dataset.crop = saved
+    for part, values in per_part.items():
+        model.latent_norm[part].fit(torch.cat(values))
+
+
+@torch.no_grad()
+def adapter_reads_reconstructions(model: EmoDiffusion, dataset: ClipDataset, device, max_clips: int = 256) -> dict:
+    """The frozen adapter's accuracy on ground-truth upper-face motion and on the frozen VAE's
+    reconstruction of it. L_apt only makes sense if the adapter can read decoded motion."""
+    labelled = [i for i, r in enumerate(dataset.records) if r.emotion is not None][:max_clips]
+    if not labelled:
+        return {}
+    saved = dataset.crop
+    dataset.crop = "start"
+    try:
+        hits_gt = hits_rec = 0
+        for i in range(0, len(labelled), 64):
+            batch = collate_clips([dataset[j] for j in labelled[i:i + 64]])
+            x, mask, emo = batch["blendshapes"].to(device), batch["mask"].to(device), batch["emotion"].to(device)
+            rec = model.vae.decode(model.vae.encode(x, mask), mask)
+            def hits(motion):
+                return int((model.adapter(model.vae.regions.split(motion)[0], mask).argmax(-1) == emo).sum())
+            hits_gt += hits(x)
+            hits_rec += hits(rec)
+    finally:
+        dataset.crop = saved
+    n = len(labelled)
+    return {"clips": n, "accuracy_ground_truth": hits_gt / n, "accuracy_vae_reconstruction": hits_rec / n}
+
+
+def make_datasets(run: RunConfig, *, feature_encoder=None, cache_dir: Path | None = None):
+    """(train, val or None); wav2vec2 features come from the on-disk cache unless augmenting."""
+    kw = {}
+    if feature_encoder is not None:
+        kw = dict(feature_fn=feature_encoder.feature_fn(), feature_key=feature_encoder.feature_key, cache_dir=cache_dir)
+    d = run.data
+    if not d.corpus:
+        raise ValueError("data.corpus is not set: pass data.corpus=/path/to/corpus")
+    train = ClipDataset(d.corpus, d.train_split, max_frames=d.max_frames, crop="random", seed=run.train.seed, **kw)
+    try:
+        val = ClipDataset(d.corpus, d.val_split, max_frames=d.max_frames, crop="start", seed=run.train.seed, **kw)
+    except CorpusError:
+        val = None  # no validation clips
+    return train, val
+
+
+def augmenter(run: RunConfig, sample_rate: int, samples_per_frame: int):
+    cfg = run.train.augment
+
+    def prepare(items: list[dict], g: torch.Generator) -> list[dict]:
+        out = []
+        for it in items:
+            audio, bs = augment_clip(it["audio"], it["blendshapes"], cfg, g, sample_rate=sample_rate,
+                                     samples_per_frame=samples_per_frame)
+            out.append({**it, "audio": audio, "blendshapes": bs})
+        return out
+    return prepare
+
+
+def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device):
+    """(loss_module, trainable, datasets, prepare_items, export(trainable) -> Path)."""
+    mc = run.model
+    if stage == "vae":
+        vae = DualVAE(mc.vae).to(device)
+
+        def export():
+            return save_module(stage_model_path(out_dir, "vae"), vae, kind=KIND_VAE, config=mc.vae.to_json(),
+                               extra={"model_config": mc.to_json()}, overwrite=True)
+        return VAELoss(vae), vae, make_datasets(run), None, export
+
+    if stage == "adapter":
+        regions = FaceRegions.from_upper_names(mc.vae.upper_names)
+        adapter = EmotionAdapter(len(regions.upper), mc.adapter).to(device)
+        train, val = make_datasets(run)
+        if not any(r.emotion is not None for r in train.records):
+            raise CorpusError(f"{run.data.corpus}: no training clip has an emotion label, so the Emotion Adapter "
+                              "cannot be trained (set train.denoiser.lambda_apt=0 to train without it)")
+
+        def export():
+            return save_module(stage_model_path(out_dir, "adapter"), adapter, kind=KIND_ADAPTER,
+                               config=mc.adapter.to_json(), extra={"upper_names": list(regions.upper_names)},
+                               overwrite=True)
+        return AdapterLoss(adapter, regions), adapter, (train, val), None, export
+
+    if stage == "denoiser":
+        sc = run.train.denoiser
+        model = EmoDiffusion(mc)
+        needed = [("vae", model.vae, KIND_VAE)] + ([("adapter", model.adapter, KIND_ADAPTER)] if sc.lambda_apt > 0 else [])
+        for name, module, kind in needed:
+            path = stage_model_path(out_dir, name)
+            if not path.with_suffix(".json").exists():
+                raise FileNotFoundError(f"{path}.safetensors: not found; train the {name} stage first "
+                                        f"(emodiffusion train {name} ...) with the same out_dir")
+            load_module(path, module, kind=kind)
+        model.to(device)
+        datasets = make_datasets(run, feature_encoder=None)
+        fit_latent_normalizers(model, datasets[0], device)
+        if sc.lambda_apt > 0:
+            check = adapter_reads_reconstructions(model, datasets[0], device)
+            if check:
+                print(f"emotion adapter on {check['clips']} training clips: accuracy {check['accuracy_ground_truth']:.2f} "
+                      f"on ground truth, {check['accuracy_vae_reconstruction']:.2f} on the VAE's reconstructions "
+                      f"(chance {1 / 9:.2f})")
+                if check["accuracy_vae_reconstruction"] < 0.5 * check["accuracy_ground_truth"]:
+                    warnings.warn("the Emotion Adapter cannot tell emotions apart in the VAE's reconstructions, so "
+                                  "L_apt will push the denoiser away from good noise estimates; train the VAE longer "
+                                  "or set train.denoiser.lambda_apt=0", stacklevel=2)
+        loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting)
+        trainable = nn.ModuleDict({"audio_encoder": model.audio_encoder, "denoisers": model.denoisers})
+        enc = model.audio_encoder
+        spf = round(enc.sample_rate / enc.fps)
+        use_cache = mc.audio.kind == "wav2vec2" and not run.train.augment.enabled
+        cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else out_dir / "feature-cache"
+        if use_cache:
+            datasets = make_datasets(run, feature_encoder=enc, cache_dir=cache_dir)
+        prepare = augmenter(run, enc.sample_rate, spf) if run.train.augment.enabled else None
+
+        def export():
+            return save_module(stage_model_path(out_dir, "denoiser"), model, kind=KIND_MODEL, config=mc.to_json(),
+                               overwrite=True)
+        return loss, trainable, datasets, prepare, export
+
+    raise ValueError(f"unknown stage {stage!r}; expected vae, adapter or denoiser")
