@@ -16,3 +16,14 @@ def shared_dir() -> Path:
     if not (SHARED / "data" / "real").is_dir():
         pytest.skip(f"real data not present: {SHARED / 'data' / 'real'} is absent")
     return SHARED
+
+
+@pytest.fixture(autouse=True, scope="session")
+def one_torch_thread():
+    """The tests' models are tiny: one thread is fastest, and far faster on a shared, busy machine."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -10,15 +10,6 @@ from emodiffusion.models.layers import freeze
 from emodiffusion.models.vae import MotionVAE
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)
 
 

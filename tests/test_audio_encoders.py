@@ -9,15 +9,6 @@ from emodiffusion.audio.features import LogMel, align_to_frames, mel_filterbank
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 SMALL_T = TransformerConfig(layers=1, heads=2, ff_dim=32, dropout=0.0)
 
 

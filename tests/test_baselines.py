@@ -14,15 +14,6 @@ from emodiffusion.models.baselines.faceformer import periodic_bias, periodic_bia
 from emodiffusion.models.baselines.registry import BASELINES, build_baseline, load_baseline, save_baseline
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 SPF = 640  # samples per frame at 16 kHz, 25 fps
 TINY_AUDIO = dict(out_dim=16, n_mels=20, transformer=dict(layers=1, heads=2, ff_dim=32, dropout=0.0))
 TINY_DIFFUSION = dict(train_steps=100, sample_steps=4)

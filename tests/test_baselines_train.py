@@ -19,15 +19,6 @@ from emodiffusion.train.config import load_run_config
 from tests.helpers import make_tiny_corpus
 from tests.test_baselines import TINY, tiny_model
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 REPO = Path(__file__).resolve().parents[1]
 TINY_RUN = REPO / "configs" / "tiny-test.json"
 

@@ -5,15 +5,6 @@ from emodiffusion.diffusion import NoiseSchedule, classifier_free_guidance, epsi
 from emodiffusion.models.config import ConfigError, DiffusionConfig
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.mark.parametrize("schedule", ["linear", "scaled_linear"])
 def test_schedule_endpoints_and_alpha_bar(schedule):
     s = NoiseSchedule(DiffusionConfig(schedule=schedule))

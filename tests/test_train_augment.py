@@ -8,15 +8,6 @@ from emodiffusion.audio.augment import (AugmentConfig, add_noise, add_reverb, au
 from emodiffusion.models.config import ConfigError
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def tone(seconds=1.0, hz=440.0, amp=0.3, sr=16000):
     t = torch.arange(int(seconds * sr)) / sr
     return amp * torch.sin(2 * math.pi * hz * t)

@@ -6,15 +6,6 @@ from emodiffusion.models.config import ConfigError, DualVAEConfig, TransformerCo
 from emodiffusion.models.vae import DualVAE, MotionVAE
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """Tiny models run fastest on one thread, and far faster on a shared, busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def tiny_vae_cfg(**kw) -> VAEConfig:
     return VAEConfig(latent_dim=16, transformer=TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0), **kw)
 
