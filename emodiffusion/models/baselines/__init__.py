@@ -1,1 +1,1 @@
-"""Baselines trained and tested on exactly the same splits as EmoDiffusion (see docs/results.md)."""
+"""Baselines trained and tested on exactly the same splits as EmoDiffusion (see docs/baselines.md)."""
