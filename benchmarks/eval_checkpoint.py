@@ -49,13 +49,6 @@ def vae_reconstruction(pipe, gts) -> dict:
     return region_errors(recs, gts)
 
 
-def _predict(pipe, audio, frames, seed, temperature, steps):
-    y = pipe(audio, 16000, seed=seed, steps=steps, temperature=temperature).values
-    if y.shape[0] < frames:
-        y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
-    return y[:frames]
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, required=True)
@@ -78,7 +71,8 @@ def main(argv=None) -> int:
     for temp in [float(x) for x in a.temperatures.split(",")]:
         per_seed = []
         for seed in range(a.seeds if temp > 0 else 1):  # temperature 0 does not depend on the seed
-            preds = [_predict(pipe, au, g.shape[0], seed, temp, a.steps) for au, g in zip(audios, gts)]
+            preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp)
+                     for au, g in zip(audios, gts)]
             per_seed.append(region_errors(preds, gts))
         pipelines[temp] = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
     base = MeanFaceBaseline.fit(corpus)

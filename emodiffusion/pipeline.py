@@ -24,6 +24,7 @@ from emodiffusion import fileio
 from emodiffusion.audio.loading import SAMPLE_RATE, AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
+from emodiffusion.export.files import resample_linear
 from emodiffusion.windowing import join_windows, plan_windows, silence_gate
 
 PIPELINE_JSON = "pipeline.json"
@@ -64,15 +65,6 @@ class Animation:
     @property
     def duration(self) -> float:
         return self.values.shape[0] / self.fps
-
-
-def resample_fps(values: np.ndarray, fps_in: float, fps_out: float, frames_out: int) -> np.ndarray:
-    """Linear interpolation onto t = k / fps_out for k < frames_out (held at the ends)."""
-    if fps_in == fps_out and frames_out == values.shape[0]:
-        return values
-    t_in = np.arange(values.shape[0]) / fps_in
-    t_out = np.arange(frames_out) / fps_out
-    return np.stack([np.interp(t_out, t_in, values[:, c]) for c in range(values.shape[1])], axis=1).astype(np.float32)
 
 
 class EmoDiffusionPipeline:
@@ -179,14 +171,16 @@ class EmoDiffusionPipeline:
         clamped = int(np.count_nonzero((values < 0.0) | (values > 1.0)))
         values = np.clip(values, 0.0, 1.0)
         if fps != MODEL_FPS:
-            values = resample_fps(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
+            values = resample_linear(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
         return Animation(values.astype(np.float32), float(fps), clamped=clamped)
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"
 
-    def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0) -> np.ndarray:
-        y = self(audio, SAMPLE_RATE, seed=seed).values
+    def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0,
+                steps: int | None = None, temperature: float | None = None) -> np.ndarray:
+        """[frames, 51] for 16 kHz ``audio``: the last frame held (or frames cut) to match."""
+        y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

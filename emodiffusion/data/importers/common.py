@@ -179,14 +179,19 @@ def check_increasing(path: Path, times: np.ndarray, locate: Callable[[int], str]
         f"{path}: {locate(i)}: {what}; expected strictly increasing times ({bad.size} such step(s) in all)")
 
 
-def load_json(path: Path, what: str):
-    """Parse a JSON file; errors name the file, line and column."""
+def read_text(path: Path, what: str) -> str:
+    """A capture file's text (UTF-8, a BOM allowed); errors name the file and what was expected."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        return path.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise CaptureImportError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
         raise CaptureImportError(f"{path}: not UTF-8 text (byte {exc.start}); expected {what}") from None
+
+
+def load_json(path: Path, what: str):
+    """Parse a JSON file; errors name the file, line and column."""
+    text = read_text(path, what)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

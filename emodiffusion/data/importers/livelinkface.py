@@ -18,7 +18,7 @@ import numpy as np
 
 from emodiffusion.blendshapes import APPLE_52, LIVE_LINK_ROTATIONS, MODEL_51, canonical, is_blendshape, reorder
 from emodiffusion.data.importers.common import (
-    Capture, CaptureImportError, ImportOptions, check_increasing, check_value_range, raise_or_skip_bad_rows,
+    Capture, CaptureImportError, ImportOptions, check_increasing, check_value_range, raise_or_skip_bad_rows, read_text,
 )
 from emodiffusion.data.importers.resampling import resample_to_grid
 
@@ -201,12 +201,7 @@ def read_livelinkface_csv(path: str | Path, fps: float | None = None, skip_bad_r
     """Read a Live Link Face CSV. Bad rows (wrong field count, BlendshapeCount not matching,
     malformed timecode or number, NaN/inf) raise unless ``skip_bad_rows``; see docs/importers.md."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise CaptureImportError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise CaptureImportError(f"{path}: not UTF-8 text (byte {exc.start}); expected a Live Link Face CSV") from None
+    text = read_text(path, "a Live Link Face CSV")
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise CaptureImportError(f"{path}:1: empty file or empty header line; expected a Live Link Face CSV header")

@@ -82,6 +82,18 @@ def masked_velocity_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Te
     return masked_mse(pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1], pair)
 
 
+def motion_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, velocity_weight: float,
+                key: str) -> dict:
+    """{key: masked MSE, "velocity" when weighted, "total" = "loss" = their weighted sum}."""
+    out = {key: masked_mse(pred, target, mask)}
+    total = out[key]
+    if velocity_weight > 0:
+        out["velocity"] = masked_velocity_mse(pred, target, mask)
+        total = total + velocity_weight * out["velocity"]
+    out["total"] = out["loss"] = total
+    return out
+
+
 def zero_padding(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return x * mask.unsqueeze(-1).to(x.dtype)
 

@@ -23,7 +23,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 from emodiffusion.audio.encoders import build_audio_encoder
 from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion, RawDiffusionConfig,
                                                   audio_condition, check, check_motion, check_positive_int,
-                                                  from_diffusion_space, masked_mse, masked_velocity_mse,
+                                                  from_diffusion_space, motion_loss,
                                                   to_diffusion_space, zero_padding)
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import TimestepEmbedding
@@ -92,13 +92,7 @@ class FaceDiffuserBaseline(nn.Module):
         x0 = zero_padding(to_diffusion_space(target), mask)
         t, x_t = self.diffusion.training_draw(x0, generator)
         x0_hat = self.denoise(zero_padding(x_t, mask), t, cond, mask)
-        out = {"x0_mse": masked_mse(x0_hat, x0, mask)}
-        total = out["x0_mse"]
-        if self.cfg.velocity_weight > 0:
-            out["velocity"] = masked_velocity_mse(x0_hat, x0, mask)
-            total = total + self.cfg.velocity_weight * out["velocity"]
-        out["total"] = out["loss"] = total
-        return out
+        return motion_loss(x0_hat, x0, mask, self.cfg.velocity_weight, "x0_mse")
 
     @torch.no_grad()
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,

@@ -21,7 +21,7 @@ from torch import nn
 
 from emodiffusion.audio.encoders import build_audio_encoder
 from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, audio_condition, check,
-                                                  check_motion, check_positive_int, masked_mse, masked_velocity_mse,
+                                                  check_motion, check_positive_int, motion_loss,
                                                   zero_padding)
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, sinusoidal_table
@@ -152,13 +152,7 @@ class FaceFormerBaseline(nn.Module):
         check_motion(target, "batch['blendshapes']")
         cond, mask = audio_condition(self.audio_encoder, batch)
         pred = self.predict_frames(cond, mask, target if self.cfg.autoregressive else None)
-        out = {"mse": masked_mse(pred, target, mask)}
-        total = out["mse"]
-        if self.cfg.velocity_weight > 0:
-            out["velocity"] = masked_velocity_mse(pred, target, mask)
-            total = total + self.cfg.velocity_weight * out["velocity"]
-        out["total"] = out["loss"] = total
-        return out
+        return motion_loss(pred, target, mask, self.cfg.velocity_weight, "mse")
 
     # -- inference ----------------------------------------------------------------------------
     @torch.no_grad()

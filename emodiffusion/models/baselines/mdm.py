@@ -22,7 +22,7 @@ from torch import nn
 from emodiffusion.audio.encoders import build_audio_encoder
 from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion, RawDiffusionConfig,
                                                   audio_condition, check, check_motion, check_positive_int,
-                                                  from_diffusion_space, masked_mse, masked_velocity_mse,
+                                                  from_diffusion_space, motion_loss,
                                                   plain_transformer, to_diffusion_space, zero_padding)
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, TimestepEmbedding
@@ -114,13 +114,7 @@ class MDMBaseline(nn.Module):
         if self.cfg.cond_drop_prob > 0 and self.training:
             drop = torch.rand(x0.shape[0], generator=generator, device=x0.device) < self.cfg.cond_drop_prob
         x0_hat = self.denoise(x_t, t, cond, mask, drop)
-        out = {"x0_mse": masked_mse(x0_hat, x0, mask)}
-        total = out["x0_mse"]
-        if self.cfg.velocity_weight > 0:
-            out["velocity"] = masked_velocity_mse(x0_hat, x0, mask)
-            total = total + self.cfg.velocity_weight * out["velocity"]
-        out["total"] = out["loss"] = total
-        return out
+        return motion_loss(x0_hat, x0, mask, self.cfg.velocity_weight, "x0_mse")
 
     @torch.no_grad()
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
