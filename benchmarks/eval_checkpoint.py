@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/eval_checkpoint.py --corpus SYNTH [--checkpoint DIR] [--seeds 3]
         [--out benchmarks/results/checkpoint_eval]
 
-Reports (1) the VAE's reconstruction error per region (encode the ground truth, decode the mean
-latent: mean absolute error and FBE-style L2 per region), and (2) the full pipeline's errors from
+Reports (1) the VAE's reconstruction error per region (encode the ground truth window by window,
+as the pipeline generates, decode the mean latents, join the windows with the pipeline's
+crossfade: mean absolute error and FBE-style L2 per region), and (2) the full pipeline's errors from
 audio alone (mouth-region FBE, upper-face EBE and mean absolute error) next to the trivial
 baseline, the per-emotion mean face (given the true label). Writes JSON and Markdown.
 """
@@ -25,6 +26,7 @@ from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.windowing import join_windows, plan_windows
 
 
 def region_errors(preds, gts) -> dict:
@@ -41,18 +43,25 @@ def region_errors(preds, gts) -> dict:
 @torch.no_grad()
 def vae_reconstruction(pipe, gts) -> dict:
     vae = pipe.model.vae.eval()
+    window, overlap = pipe.settings.window_frames, pipe.settings.overlap_frames
     recs = []
     for g in gts:
-        x = torch.from_numpy(g)[None]
-        mask = torch.ones(1, g.shape[0], dtype=torch.bool)
-        recs.append(vae.decode(vae.encode(x, mask), mask)[0].numpy())
+        windows = plan_windows(g.shape[0], window, overlap)
+        outs = []
+        for w in windows:
+            x = torch.from_numpy(g[w.start:w.stop])[None]
+            mask = torch.ones(1, w.length, dtype=torch.bool)
+            outs.append(vae.decode(vae.encode(x, mask), mask)[0].numpy())
+        recs.append(join_windows(windows, outs, g.shape[0]))
     return region_errors(recs, gts)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, required=True)
-    p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT, help="a pipeline folder")
+    p.add_argument("--run", type=Path, default=None, help="instead: a finished training run's out_dir")
+    p.add_argument("--window", type=int, default=None, help="with --run: the training crop length (frames)")
     p.add_argument("--split", default="test")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--steps", type=int, default=None)
@@ -64,7 +73,12 @@ def main(argv=None) -> int:
     recs = corpus.split(a.split)[: a.limit]
     gts = [corpus.load_blendshapes(r) for r in recs]
     audios = [corpus.load_audio(r) for r in recs]
-    pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
+    if a.run is not None:
+        if a.window is None:
+            p.error("--run needs --window (the run's data.max_frames)")
+        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=max(1, a.window // 4))
+    else:
+        pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     t0 = time.perf_counter()
     vae = vae_reconstruction(pipe, gts)
     pipelines = {}
@@ -78,7 +92,7 @@ def main(argv=None) -> int:
     base = MeanFaceBaseline.fit(corpus)
     floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
     result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
-              "checkpoint": str(a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
+              "checkpoint": str(a.run or a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
               "vae_reconstruction": vae, "pipeline": {str(t): v for t, v in pipelines.items()}, "mean_face": floor,
               "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
     keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]

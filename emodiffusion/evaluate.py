@@ -44,7 +44,7 @@ def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: S
         raise ValueError(f"{corpus.root}: split {split!r} has no clips")
     gts = [corpus.load_blendshapes(r) for r in records]
     audios = [corpus.load_audio(r) for r in records]
-    per_seed = []
+    per_seed, features = [], []
     t0 = time.perf_counter()
     for seed in seeds:
         preds = [np.asarray(predictor.predict(a, g.shape[0], record=r, seed=seed), np.float32)
@@ -57,13 +57,29 @@ def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: S
         if emotion_classifier is not None:
             row["emotion_acc"] = emotion_accuracy(emotion_classifier, preds, records)
         per_seed.append(row)
+        features.append(np.stack([M.motion_features(p) for p in preds]))
     summary = {k: M.mean_interval([r[k] for r in per_seed]) for k in per_seed[0]}
+    spread = one_to_many(features, [M.motion_features(g) for g in gts])
     return {
         "predictor": getattr(predictor, "name", type(predictor).__name__),
         "split": split, "clips": len(records), "seeds": list(seeds),
-        "per_seed": per_seed, "summary": summary,
+        "per_seed": per_seed, "summary": summary, "spread": spread,
         "seconds": time.perf_counter() - t0,
     }
+
+
+def one_to_many(features: list[np.ndarray], gt_features: list[np.ndarray]) -> dict:
+    """MDM's diversity (across clips, first seed) and multimodality (across seeds, per clip).
+
+    ``features[s][i]`` describes seed s's prediction for clip i. Multimodality needs two seeds
+    (NaN otherwise); the ground truth's diversity is the reference a model should approach.
+    """
+    out = {"diversity_gt": M.diversity(np.stack(gt_features)) if len(gt_features) > 1 else float("nan"),
+           "diversity": M.diversity(features[0]) if len(features[0]) > 1 else float("nan"),
+           "multimodality": float("nan")}
+    if len(features) > 1:
+        out["multimodality"] = M.multimodality([np.stack([f[i] for f in features]) for i in range(len(features[0]))])
+    return out
 
 
 def emotion_accuracy(classifier, preds: list[np.ndarray], records: list[ClipRecord]) -> float:

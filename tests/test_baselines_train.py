@@ -128,3 +128,20 @@ def test_wav2vec2_front_end_uses_the_feature_cache(corpus, tmp_path, tiny_wav2ve
     assert model.audio_encoder.frozen_dim == 32
     pred = BaselinePredictor(model).predict(np.zeros(640 * 9, np.float32), 9)
     assert pred.shape == (9, 51) and np.isfinite(pred).all()
+
+
+def test_evaluate_command_on_a_saved_baseline(corpus, tmp_path):
+    from typer.testing import CliRunner
+
+    from emodiffusion.cli import app
+
+    run = tiny_run(corpus, tmp_path / "run")
+    train_baseline("faceformer", run, baseline_config("faceformer", run, TINY["faceformer"]))
+    stem = tmp_path / "run" / "baselines" / "faceformer" / "model"
+    out = tmp_path / "eval"
+    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(stem), "--seeds", "1",
+                                 "--window", "20", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.with_suffix(".json").read_text())["predictor"] == "faceformer"
+    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(tmp_path / "nope"), "--out", str(out) + "2"])
+    assert r.exit_code != 0 and "nope.json: not found" in r.output

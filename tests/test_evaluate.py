@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.evaluate import evaluate, format_markdown
@@ -33,3 +34,14 @@ def test_evaluate_orders_oracle_noisy_and_mean_face(tmp_path):
     assert res[1]["summary"]["FBE"]["ci95"] > 0 and res[0]["summary"]["FBE"]["ci95"] == 0
     table = format_markdown(res)
     assert table.count("\n") == 5 and "| oracle | 3 |" in table and "±" in table
+
+
+def test_evaluate_reports_one_to_many_spread(tmp_path):
+    corpus = Corpus(make_tiny_corpus(tmp_path / "c", n_clips=12))
+    oracle, noisy = (evaluate(p, corpus, "train", seeds=[0, 1, 2]) for p in (Oracle(corpus), Noisy(corpus)))
+    # the oracle gives the same sequence for every seed: no multimodality, the truth's diversity
+    assert oracle["spread"]["multimodality"] == 0.0
+    assert oracle["spread"]["diversity"] == pytest.approx(oracle["spread"]["diversity_gt"])
+    assert noisy["spread"]["multimodality"] > 0.0
+    single = evaluate(Oracle(corpus), corpus, "train", seeds=[0])
+    assert np.isnan(single["spread"]["multimodality"])

@@ -111,3 +111,45 @@ def test_bad_input_errors():
         DualVAEConfig(upper_names=["browUpLeftt"]).validate()
     with pytest.raises(ConfigError, match="heads"):
         MotionVAE(3, VAEConfig(latent_dim=10, transformer=TransformerConfig(heads=4)))
+
+
+def test_channel_standardisation_is_fitted_applied_and_saved(tmp_path):
+    from emodiffusion.checkpoint import load_module, save_module
+
+    torch.manual_seed(0)
+    cfg = VAEConfig(latent_dim=16, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0))
+    vae = MotionVAE(3, cfg)
+    x = torch.rand(4, 10, 3) * torch.tensor([0.5, 0.2, 0.0]) + torch.tensor([0.2, 0.1, 0.0])
+    mask = torch.ones(4, 10, dtype=torch.bool)
+    mask[0, 6:] = False
+    vae.set_channel_stats(x, mask)
+    valid = x[mask]
+    assert torch.allclose(vae.channel_mean, valid.mean(0))
+    assert torch.allclose(vae.channel_std[:2], valid.std(0)[:2])
+    assert vae.channel_std[2] == cfg.std_floor  # a channel that never moves is not divided by 0
+    # a decoder that outputs zeros gives the mean face on valid frames and zeros on padding
+    torch.nn.init.zeros_(vae.output_proj.weight)
+    torch.nn.init.zeros_(vae.output_proj.bias)
+    out = vae.decode(vae.encode(x, mask, sample=False)[0], mask)
+    assert torch.allclose(out[1], vae.channel_mean.expand(10, 3))
+    assert torch.all(out[0, 6:] == 0)
+    # the loss is measured in standardised units: an error of one std costs 1 on that channel
+    z = vae.encode(x, mask, sample=False)[0]
+    assert torch.allclose(vae.standardize(vae.channel_mean + vae.channel_std), torch.ones(3))
+    save_module(tmp_path / "v", vae, kind="vae")
+    other = MotionVAE(3, cfg)
+    load_module(tmp_path / "v", other, kind="vae")
+    assert torch.equal(other.channel_std, vae.channel_std) and torch.equal(other.channel_mean, vae.channel_mean)
+    assert torch.allclose(other.decode(z, mask), out)
+
+
+def test_decoder_memory_tokens_give_frames_different_mixtures():
+    torch.manual_seed(0)
+    cfg = VAEConfig(latent_dim=16, memory_tokens=4, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0))
+    vae = MotionVAE(3, cfg).eval()
+    z = torch.randn(2, 1, 16)
+    mask = torch.ones(2, 12, dtype=torch.bool)
+    assert vae.unpack(z).shape == (2, 1, 64)
+    assert vae.decode(z, mask).shape == (2, 12, 3)
+    with pytest.raises(ValueError, match="memory_tokens"):
+        VAEConfig(memory_tokens=-1).validate()

@@ -3,7 +3,8 @@
     .venv/bin/python tools/package_checkpoint.py RUN_DIR OUT_DIR --window 100 \\
         --corpus synth/ --command "emodiffusion train all ..." [--force]
 
-RUN_DIR is the run's ``train.out_dir``; ``--window`` must be the run's ``data.max_frames``.
+RUN_DIR is the run's ``train.out_dir``; ``--window`` must be the run's ``data.max_frames``;
+windows overlap by a quarter of their length unless ``--overlap`` says otherwise.
 """
 
 from __future__ import annotations
@@ -20,12 +21,15 @@ def main(argv=None) -> int:
     p.add_argument("run_dir", type=Path)
     p.add_argument("out_dir", type=Path)
     p.add_argument("--window", type=int, default=100)
+    p.add_argument("--overlap", type=int, default=None, help="crossfade frames between windows (default: window / 4)")
     p.add_argument("--corpus", default="")
     p.add_argument("--command", default="")
     p.add_argument("--force", action="store_true")
     a = p.parse_args(argv)
     trained_on = {"corpus": a.corpus, "command": a.command, "packaged": datetime.date.today().isoformat()}
-    pipe = EmoDiffusionPipeline.from_run(a.run_dir, window_frames=a.window, trained_on=trained_on)
+    overlap = a.overlap if a.overlap is not None else max(1, a.window // 4)
+    pipe = EmoDiffusionPipeline.from_run(a.run_dir, window_frames=a.window, overlap_frames=overlap,
+                                         trained_on=trained_on)
     out = pipe.save_pretrained(a.out_dir, overwrite=a.force)
     size = sum(f.stat().st_size for f in out.iterdir())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")

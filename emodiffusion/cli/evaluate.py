@@ -12,7 +12,9 @@ import typer
 def evaluate_command(
     corpus: Path = typer.Option(..., "--corpus", help="corpus folder"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="pipeline folder (default: the shipped one)"),
-    baseline: Optional[str] = typer.Option(None, "--baseline", help="evaluate a baseline instead: mean-face"),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help="evaluate a baseline instead: mean-face, or the stem of a "
+                                           "saved baseline model (RUN/baselines/NAME/model, from python -m emodiffusion.models.baselines.train)"),
+    window: int = typer.Option(100, "--window", help="with a saved baseline: the frames per window it was trained on"),
     split: str = typer.Option("test", "--split"),
     seeds: int = typer.Option(3, "--seeds", help="sampling seeds (0..N-1); the table gives mean and 95% interval"),
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps"),
@@ -35,12 +37,24 @@ def evaluate_command(
     except (fileio.OutputExistsError, CorpusError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2)
-    if baseline is not None:
-        if baseline != "mean-face":
-            raise typer.BadParameter(f"unknown baseline {baseline!r}; known: mean-face", param_hint="--baseline")
+    if baseline == "mean-face":
         from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 
         predictor = MeanFaceBaseline.fit(c)
+    elif baseline is not None:
+        from emodiffusion.checkpoint import CheckpointError
+        from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
+
+        if not Path(baseline + ".json").exists():
+            typer.echo(f"error: --baseline {baseline}.json: not found; expected mean-face or the stem of a saved "
+                       "baseline (RUN/baselines/NAME/model)", err=True)
+            raise typer.Exit(2)
+        try:
+            net = load_baseline(baseline)
+        except CheckpointError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2)
+        predictor = BaselinePredictor(net, steps=steps, window=window, overlap=max(1, window // 4))
     else:
         from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
         from emodiffusion.pipeline import EmoDiffusionPipeline

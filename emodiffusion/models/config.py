@@ -87,11 +87,25 @@ class VAEConfig(_JsonMixin):
     kl_weight: float = 1e-4
     rec_weight: float = 1.0
     rec_loss: str = "mse"        # "mse" (the paper) or "smooth_l1" (what MLD uses)
+    # Decoder memory: 0 = z itself (the paper). M > 0 = each z token unpacked by one linear map into
+    # M memory tokens, so that the cross-attention can give different frames different mixtures of
+    # z (with one memory token, softmax attention hands every frame the same vector). See docs/model.md.
+    memory_tokens: int = 0
+    # Standardise each channel with the training set's mean and std (floored at std_floor) before
+    # the encoder, undo it after the decoder, and measure the reconstruction loss in standardised
+    # units. Raw ARKit values are small (most channels move by a few hundredths), so without it the
+    # sinusoidal positions swamp the motion in the encoder's input and the VAE learns only the mean
+    # face (measured: docs/model.md).
+    normalize: bool = True
+    std_floor: float = 0.02
 
     def validate(self, where: str = "vae") -> None:
         _check(isinstance(self.latent_tokens, int) and self.latent_tokens >= 1, f"{where}.latent_tokens", "must be an int >= 1")
         _check(isinstance(self.latent_dim, int) and self.latent_dim >= 1, f"{where}.latent_dim", "must be an int >= 1")
         _check(self.kl_weight >= 0 and self.rec_weight >= 0, where, "loss weights must be >= 0")
+        _check(self.std_floor > 0, f"{where}.std_floor", "must be > 0")
+        _check(isinstance(self.memory_tokens, int) and self.memory_tokens >= 0, f"{where}.memory_tokens",
+               "must be an int >= 0")
         _check(self.rec_loss in ("mse", "smooth_l1"), f"{where}.rec_loss", f"must be 'mse' or 'smooth_l1', got {self.rec_loss!r}")
         self.transformer.validate(self.latent_dim, f"{where}.transformer")
 

@@ -47,7 +47,23 @@ class MotionVAE(nn.Module):
         self.pos = SinusoidalPositionalEncoding(d)
         self.encoder = SkipTransformerEncoder(d, cfg.transformer)
         self.decoder = SkipTransformerDecoder(d, cfg.transformer)
+        self.unpack = nn.Linear(d, cfg.memory_tokens * d) if cfg.memory_tokens else None
+        # per-channel standardisation (fitted on the training set by set_channel_stats; saved)
+        self.register_buffer("channel_mean", torch.zeros(channels))
+        self.register_buffer("channel_std", torch.ones(channels))
         self.output_proj = nn.Linear(d, channels)
+
+    @torch.no_grad()
+    def set_channel_stats(self, frames: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Fit the standardisation to motion [B, L, C] (valid frames only)."""
+        x = frames.reshape(-1, self.channels) if mask is None else frames[mask]
+        if x.shape[0] < 2:
+            raise ValueError(f"need at least 2 valid frames to fit channel statistics, got {x.shape[0]}")
+        self.channel_mean.copy_(x.mean(0))
+        self.channel_std.copy_(x.std(0).clamp_min(self.cfg.std_floor))
+
+    def standardize(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.channel_mean) / self.channel_std if self.cfg.normalize else x
 
     def _check_input(self, x: torch.Tensor, mask: torch.Tensor | None) -> None:
         if x.ndim != 3 or x.shape[-1] != self.channels:
@@ -60,7 +76,7 @@ class MotionVAE(nn.Module):
         self._check_input(x, mask)
         B, n = x.shape[0], self.cfg.latent_tokens
         tokens = self.distribution_tokens.unsqueeze(0).expand(B, -1, -1)
-        h = self.pos(torch.cat([tokens, self.input_proj(x)], dim=1))
+        h = self.pos(torch.cat([tokens, self.input_proj(self.standardize(x))], dim=1))
         full_mask = None
         if mask is not None:
             full_mask = torch.cat([mask.new_ones(B, 2 * n), mask], dim=1)
@@ -88,8 +104,12 @@ class MotionVAE(nn.Module):
         if mask.ndim != 2 or mask.shape[0] != z.shape[0]:
             raise ValueError(f"mask must be [batch={z.shape[0]}, frames], got {list(mask.shape)}")
         queries = self.pos(z.new_zeros(z.shape[0], mask.shape[1], self.cfg.latent_dim))
-        h = self.decoder(queries, z, mask)
-        return self.output_proj(h) * mask.unsqueeze(-1).to(h.dtype)
+        memory = z if self.unpack is None else self.unpack(z).reshape(z.shape[0], -1, self.cfg.latent_dim)
+        h = self.decoder(queries, memory, mask)
+        y = self.output_proj(h)
+        if self.cfg.normalize:
+            y = y * self.channel_std + self.channel_mean
+        return y * mask.unsqueeze(-1).to(h.dtype)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None, *, generator: torch.Generator | None = None):
         if mask is None:
@@ -103,6 +123,7 @@ class MotionVAE(nn.Module):
         if mask is None:
             mask = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
         recon, mu, logvar = self(x, mask, generator=generator)
+        recon, x = self.standardize(recon), self.standardize(x)  # the loss in standardised units
         if self.cfg.rec_loss == "mse":
             per = (recon - x).pow(2)
         else:
@@ -141,6 +162,11 @@ class DualVAE(nn.Module):
             return {"full": frames}
         upper, mouth = self.regions.split(frames)
         return {"upper": upper, "mouth": mouth}
+
+    def set_channel_stats(self, frames: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Fit every part's standardisation to training motion [B, L, 51]."""
+        for name, x in self.split(frames).items():
+            self.parts[name].set_channel_stats(x, mask)
 
     def merge(self, parts: dict[str, torch.Tensor]) -> torch.Tensor:
         if self.cfg.mode == "single":

@@ -109,6 +109,22 @@ class DenoiserLoss(nn.Module):
 
 
 @torch.no_grad()
+@torch.no_grad()
+def fit_channel_stats(vae: DualVAE, dataset: ClipDataset, batch_size: int = 64) -> None:
+    """Fit the VAE's per-channel standardisation to every training clip (all valid frames)."""
+    saved = dataset.crop
+    dataset.crop = "none"
+    try:
+        frames = []
+        for i in range(0, len(dataset), batch_size):
+            batch = collate_clips([dataset[j] for j in range(i, min(i + batch_size, len(dataset)))])
+            frames.append(batch["blendshapes"][batch["mask"]])
+        x = torch.cat(frames)[None]
+    finally:
+        dataset.crop = saved
+    vae.set_channel_stats(x)
+
+
 def fit_latent_normalizers(model: EmoDiffusion, dataset: ClipDataset, device, batch_size: int = 64) -> None:
     """Measure the frozen VAE's latents of every training clip (first ``max_frames`` frames,
     deterministic) and fit each part's normaliser to them."""
@@ -186,12 +202,15 @@ def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device)
     """(loss_module, trainable, datasets, prepare_items, export(trainable) -> Path)."""
     mc = run.model
     if stage == "vae":
-        vae = DualVAE(mc.vae).to(device)
+        vae = DualVAE(mc.vae)
+        datasets = make_datasets(run)
+        fit_channel_stats(vae, datasets[0])
+        vae.to(device)
 
         def export():
             return save_module(stage_model_path(out_dir, "vae"), vae, kind=KIND_VAE, config=mc.vae.to_json(),
                                extra={"model_config": mc.to_json()}, overwrite=True)
-        return VAELoss(vae), vae, make_datasets(run), None, export
+        return VAELoss(vae), vae, datasets, None, export
 
     if stage == "adapter":
         regions = FaceRegions.from_upper_names(mc.vae.upper_names)
