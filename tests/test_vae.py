@@ -153,3 +153,16 @@ def test_decoder_memory_tokens_give_frames_different_mixtures():
     assert vae.decode(z, mask).shape == (2, 12, 3)
     with pytest.raises(ValueError, match="memory_tokens"):
         VAEConfig(memory_tokens=-1).validate()
+
+
+def test_checkpoints_from_before_standardisation_load_without_it():
+    from emodiffusion.models.config import ModelConfig
+    from emodiffusion.models.pipeline import upgrade_saved_config
+
+    saved = ModelConfig().to_json()
+    del saved["vae"]["vae"]["normalize"]
+    cfg = ModelConfig.from_json(upgrade_saved_config(saved))
+    assert cfg.vae.vae.normalize is False
+    vae = MotionVAE(3, cfg.vae.vae)
+    assert "channel_mean" not in vae.state_dict()  # nothing the old file lacks
+    assert upgrade_saved_config(ModelConfig().to_json())["vae"]["vae"]["normalize"] is True

@@ -97,11 +97,23 @@ class EmoDiffusion(nn.Module):
             self.train(was_training)
 
 
+def upgrade_saved_config(config: dict) -> dict:
+    """A saved model config from before a setting existed means the setting's old behaviour.
+
+    VAE channel standardisation (``normalize``) came later; checkpoints without the key ran
+    without it and have no statistics to load.
+    """
+    vae = config.get("vae", {}).get("vae")
+    if isinstance(vae, dict) and "normalize" not in vae:
+        config = {**config, "vae": {**config["vae"], "vae": {**vae, "normalize": False}}}
+    return config
+
+
 def load_emodiffusion(path, *, device: str | torch.device = "cpu") -> EmoDiffusion:
     """The trained model written by ``emodiffusion train denoiser`` (``<out_dir>/emodiffusion``)."""
     from emodiffusion.checkpoint import load_module, read_sidecar
 
     meta = read_sidecar(path, kind="emodiffusion")
-    model = EmoDiffusion(ModelConfig.from_json(meta["config"], where=f"{path}: config"))
+    model = EmoDiffusion(ModelConfig.from_json(upgrade_saved_config(meta["config"]), where=f"{path}: config"))
     load_module(path, model, kind="emodiffusion")
     return model.to(device).eval()

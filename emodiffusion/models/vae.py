@@ -49,13 +49,16 @@ class MotionVAE(nn.Module):
         self.decoder = SkipTransformerDecoder(d, cfg.transformer)
         self.unpack = nn.Linear(d, cfg.memory_tokens * d) if cfg.memory_tokens else None
         # per-channel standardisation (fitted on the training set by set_channel_stats; saved)
-        self.register_buffer("channel_mean", torch.zeros(channels))
-        self.register_buffer("channel_std", torch.ones(channels))
+        if cfg.normalize:
+            self.register_buffer("channel_mean", torch.zeros(channels))
+            self.register_buffer("channel_std", torch.ones(channels))
         self.output_proj = nn.Linear(d, channels)
 
     @torch.no_grad()
     def set_channel_stats(self, frames: torch.Tensor, mask: torch.Tensor | None = None) -> None:
-        """Fit the standardisation to motion [B, L, C] (valid frames only)."""
+        """Fit the standardisation to motion [B, L, C] (valid frames only); nothing to fit when it is off."""
+        if not self.cfg.normalize:
+            return
         x = frames.reshape(-1, self.channels) if mask is None else frames[mask]
         if x.shape[0] < 2:
             raise ValueError(f"need at least 2 valid frames to fit channel statistics, got {x.shape[0]}")
