@@ -240,10 +240,27 @@ def done_path(plan: Plan, task: str) -> Path:
     return plan.work / "done" / f"{task}.json"
 
 
+def priorities(plan: Plan) -> dict[str, float]:
+    """A task's own cost plus the cost of everything waiting on it: start what unblocks most first."""
+    after: dict[str, list[str]] = {n: [] for n in plan.tasks}
+    for n, t in plan.tasks.items():
+        for d in t.deps:
+            after[d].append(n)
+    memo: dict[str, set[str]] = {}
+
+    def downstream(n: str) -> set[str]:
+        if n not in memo:
+            memo[n] = set(after[n]).union(*(downstream(m) for m in after[n])) if after[n] else set()
+        return memo[n]
+
+    return {n: t.weight + sum(plan.tasks[m].weight for m in downstream(n)) for n, t in plan.tasks.items()}
+
+
 def schedule(plan: Plan, args) -> int:
     pending = {n: t for n, t in plan.tasks.items() if not done_path(plan, n).exists()}
+    rank = priorities(plan)
     if args.dry_run:
-        for n, t in sorted(plan.tasks.items(), key=lambda kv: -kv[1].weight):
+        for n, t in sorted(plan.tasks.items(), key=lambda kv: -rank[kv[0]]):
             print(f"{'todo' if n in pending else 'done'}  {n}  (after: {', '.join(t.deps) or '-'})")
         return 0
     (plan.work / "logs").mkdir(parents=True, exist_ok=True)
@@ -259,7 +276,7 @@ def schedule(plan: Plan, args) -> int:
             print(f"skipped {n}: a task it needs failed", flush=True)
             del pending[n]
         ready = sorted((n for n, t in pending.items() if all(d not in pending and d not in running for d in t.deps)),
-                       key=lambda n: -plan.tasks[n].weight)
+                       key=lambda n: -rank[n])
         while ready and len(running) < workers:
             n = ready.pop(0)
             del pending[n]

@@ -36,6 +36,9 @@ TABLE_COLUMNS = [
 ]
 
 
+SPREAD_COLUMNS = ("diversity", "multimodality")  # MDM's one-to-many measures (``spread`` in the result)
+
+
 def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: Sequence[int] = (0,),
              *, emotion_classifier=None, limit: int | None = None) -> dict:
     """Metrics of ``predictor`` on ``split``, per seed and summarised over seeds."""
@@ -100,8 +103,10 @@ def format_markdown(results: list[dict]) -> str:
     cols = [c for c in TABLE_COLUMNS if all(c[0] in r["summary"] for r in results)]
     if all("emotion_acc" in r["summary"] for r in results):
         cols.append(("emotion_acc", 1.0, "emotion acc"))
-    head = "| method | seeds | " + " | ".join(c[2] for c in cols) + " |"
-    sep = "|---|---|" + "---|" * len(cols)
+    spread = all("spread" in r for r in results)
+    heads = [c[2] for c in cols] + (list(SPREAD_COLUMNS) if spread else [])
+    head = "| method | seeds | " + " | ".join(heads) + " |"
+    sep = "|---|---|" + "---|" * len(heads)
     lines = [head, sep]
     for r in results:
         cells = []
@@ -110,5 +115,7 @@ def format_markdown(results: list[dict]) -> str:
             m = s["mean"] / scale
             ci = s["ci95"] / scale if s["n"] > 1 and np.isfinite(s["ci95"]) else None
             cells.append(f"{m:.3f}" + (f" ± {ci:.3f}" if ci is not None else ""))
+        sp = r.get("spread", {})
+        cells += [f"{sp[k]:.3f}" if np.isfinite(sp.get(k, float("nan"))) else "n/a" for k in SPREAD_COLUMNS] if spread else []
         lines.append(f"| {r['predictor']} | {len(r['seeds'])} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -34,6 +34,7 @@ def test_evaluate_orders_oracle_noisy_and_mean_face(tmp_path):
     assert res[1]["summary"]["FBE"]["ci95"] > 0 and res[0]["summary"]["FBE"]["ci95"] == 0
     table = format_markdown(res)
     assert table.count("\n") == 5 and "| oracle | 3 |" in table and "±" in table
+    assert table.splitlines()[0].endswith("| diversity | multimodality |")
 
 
 def test_evaluate_reports_one_to_many_spread(tmp_path):

@@ -77,3 +77,18 @@ def test_bad_preset_is_refused(tmp_path):
     proc = subprocess.run([sys.executable, str(DRIVER), "--preset", str(bad), "--work", str(tmp_path / "w"), "--dry-run"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode != 0 and "'nope'" in proc.stderr
+
+
+def test_tasks_that_unblock_most_start_first(tmp_path):
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.reproduce_results import load_preset, make_plan, priorities
+
+    corpus = make_tiny_corpus(tmp_path / "corpus", n_clips=12)
+    preset = load_preset(ROOT / "configs" / "experiments" / "cpu.json")
+    plan = make_plan(preset, tmp_path / "work", corpus, tmp_path / "r.md")
+    rank = priorities(plan)
+    adapter = next(n for n in plan.tasks if n.startswith("adapter-"))
+    # the adapter is short but eight denoisers wait for it: it goes before any baseline
+    assert all(rank[adapter] > rank[n] for n in plan.tasks if n.startswith("baseline-"))
+    assert rank["evaluator"] > rank["eval-mean-face"]
+    assert "corpus" not in plan.tasks  # a given corpus is not generated again
