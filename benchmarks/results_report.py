@@ -136,7 +136,8 @@ def write_report(plan) -> Path:
         "# Results: baselines and ablations on one corpus",
         "",
         "Made by `" + " ".join(["python benchmarks/reproduce_results.py", "--preset",
-                                 os.path.relpath(preset["_path"], ROOT) if "_path" in preset else "?"]) + "`"
+                                 os.path.relpath(preset["_path"], ROOT) if "_path" in preset else "?",
+                                 *([] if plan.corpus == work / "corpus" else ["--corpus", str(plan.corpus)])]) + "`"
         + f" on {time.strftime('%Y-%m-%d')}; every figure below is read from that run's files. Lower is better for "
         "FBE, EBE, FDD and jitter; higher for emotion accuracy, jaw-envelope correlation and 'closed in silence'. "
         "Metrics: docs/metrics.md. Stochastic models: mean ± 95% interval over the sampling seeds.",
