@@ -59,7 +59,7 @@ def main(argv=None) -> int:
                 z_t = m.schedule.q_sample(z[part], tt, torch.randn(z[part].shape, generator=g))
                 errs = []
                 for c in (cond, cond[other]):
-                    z0 = m.schedule.predict_z0(z_t, tt, den.guided(z_t, tt, c, cmask, None, None, 1.0))
+                    z0 = m.schedule.output_to_z0(z_t, tt, den.guided(z_t, tt, c, cmask, None, None, 1.0))
                     errs.append(float(((z0 - z[part]) ** 2).mean()))
                 print(f"| {t} | {part} | {errs[0]:.4f} | {errs[1]:.4f} | {float((z[part] ** 2).mean()):.4f} |")
     return 0

@@ -60,6 +60,23 @@ class NoiseSchedule:
         ab = self._gather(self.alphas_cumprod, t, z_t)
         return (z_t - (1.0 - ab).sqrt() * eps) / ab.sqrt()
 
+    def eps_from_z0(self, z_t: torch.Tensor, t: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
+        """The noise implied by z_t and a z_0 estimate."""
+        ab = self._gather(self.alphas_cumprod, t, z_t)
+        return (z_t - ab.sqrt() * z0) / (1.0 - ab).sqrt()
+
+    def output_to_z0(self, z_t: torch.Tensor, t: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """The denoiser's z_0 estimate from its output (``cfg.prediction`` says what it predicts)."""
+        return out if self.cfg.prediction == "sample" else self.predict_z0(z_t, t, out)
+
+    def output_to_eps(self, z_t: torch.Tensor, t: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """The denoiser's noise estimate from its output (what DDIM steps with)."""
+        return self.eps_from_z0(z_t, t, out) if self.cfg.prediction == "sample" else out
+
+    def lat_loss(self, out: torch.Tensor, noise: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
+        """L_lat: the MSE of the denoiser's output against what it predicts (noise, or z_0)."""
+        return epsilon_loss(out, z0 if self.cfg.prediction == "sample" else noise)
+
     def training_targets(self, z0: torch.Tensor, *, generator: torch.Generator | None = None):
         """(t, noise, z_t) for one training step: t uniform over all steps, noise ~ N(0, I)."""
         t = self.sample_timesteps(z0.shape[0], generator=generator, device=z0.device)

@@ -130,3 +130,21 @@ def test_ddim_clip_z0_bounds_the_estimate():
     assert torch.allclose(narrow, torch.full_like(z0, 0.2), atol=1e-6)
     with pytest.raises(ConfigError, match="clip_z0"):
         DiffusionConfig(clip_z0=-1.0).validate()
+
+
+def test_sample_prediction_converts_to_noise_and_back():
+    eps_s = NoiseSchedule(DiffusionConfig())
+    z0_s = NoiseSchedule(DiffusionConfig(prediction="sample"))
+    g = torch.Generator().manual_seed(0)
+    z0, noise = torch.randn(4, 1, 8, generator=g), torch.randn(4, 1, 8, generator=g)
+    t = torch.tensor([0, 250, 700, 999])
+    z_t = eps_s.q_sample(z0, t, noise)
+    # the true noise and the true z_0 are the same estimate in either parameterisation
+    assert torch.allclose(z0_s.output_to_eps(z_t, t, z0), noise, atol=1e-3)
+    assert torch.allclose(eps_s.output_to_z0(z_t, t, noise), z0, atol=1e-3)
+    assert torch.equal(z0_s.output_to_z0(z_t, t, z0), z0) and torch.equal(eps_s.output_to_eps(z_t, t, noise), noise)
+    # L_lat compares the output with what it predicts
+    assert z0_s.lat_loss(z0, noise, z0) == 0 and eps_s.lat_loss(noise, noise, z0) == 0
+    assert z0_s.lat_loss(noise, noise, z0) > 0
+    with pytest.raises(ConfigError, match="prediction"):
+        DiffusionConfig(prediction="v").validate()

@@ -149,3 +149,14 @@ def test_denoiser_with_cached_wav2vec2_features(corpus, tmp_path):
     assert np.load(cached[0], allow_pickle=False).shape[1] == 32
     model = load_emodiffusion(out / "emodiffusion")
     assert not any(k.startswith("audio_encoder.backbone") for k in model.state_dict())
+
+
+def test_a_z0_predicting_denoiser_trains_and_generates(corpus, tmp_path):
+    out = tmp_path / "run"
+    assert run_training("all", TINY, overrides(corpus, out) + ["model.diffusion.prediction=sample"])
+    model = load_emodiffusion(out / "emodiffusion")
+    assert model.cfg.diffusion.prediction == "sample"
+    bs, _ = model.generate(torch.randn(1, 640 * 12) * 0.1, generator=torch.Generator().manual_seed(0))
+    assert bs.shape == (1, 12, 51) and torch.isfinite(bs).all()
+    log = (out / "denoiser" / "log.csv").read_text().splitlines()
+    assert "upper/apt" in log[0] and "mouth/lat" in log[0]

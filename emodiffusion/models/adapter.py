@@ -94,10 +94,12 @@ def upper_denoiser_loss(
     upper_channels: list[int] | None = None,
     to_vae_latent=None,
     apt_weighting: str = "uniform",
+    z0: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """L_upper = lambda_lat * L_lat + lambda_apt * L_apt (eq. 6).
 
-    ``eps_pred`` is the denoiser's output for ``z_t`` at steps ``t``; ``mask`` [B, L] gives the
+    ``eps_pred`` is the denoiser's output for ``z_t`` at steps ``t`` (the noise, or z_0 when the
+    schedule's ``prediction`` is "sample"; ``z0``, the true latent, is then required); ``mask`` [B, L] gives the
     frames to decode. ``upper_channels`` selects the upper face from the decoding when the VAE
     covers more (the single-VAE ablation). ``to_vae_latent`` maps the diffusion's (normalised)
     latent back to the VAE's scale before decoding (identity if None). ``upper_vae`` and
@@ -114,10 +116,12 @@ def upper_denoiser_loss(
     for name, module in (("upper_vae", upper_vae), ("adapter", adapter)):
         if any(p.requires_grad for p in module.parameters()):
             raise ValueError(f"{name} must be frozen for L_apt (call emodiffusion.models.layers.freeze on it)")
-    lat = epsilon_loss(eps_pred, noise)
+    if z0 is None and schedule.cfg.prediction != "epsilon":
+        raise ValueError("L_lat of a z_0-predicting denoiser needs the true z0")
+    lat = schedule.lat_loss(eps_pred, noise, z0) if z0 is not None else epsilon_loss(eps_pred, noise)
     out = {"lat": lat}
     if lambda_apt > 0:
-        z0_hat = schedule.predict_z0(z_t, t, eps_pred)
+        z0_hat = schedule.output_to_z0(z_t, t, eps_pred)
         if to_vae_latent is not None:
             z0_hat = to_vae_latent(z0_hat)
         motion = upper_vae.decode(z0_hat, mask)

@@ -199,8 +199,13 @@ class DiffusionConfig(_JsonMixin):
     eta: float = 0.0
     guidance_scale: float = 1.0       # classifier-free guidance on the emotion condition (1 = off)
     clip_z0: float = 0.0              # DDIM: clamp z_0 estimates to [-c, c] (normalised latents); 0 = off
+    # What the denoiser outputs: "epsilon" (the paper, MLD) or "sample" (z_0 itself, MDM's choice).
+    # L_lat is the MSE of that output against its target. See docs/model.md for why it matters.
+    prediction: str = "epsilon"
 
     def validate(self, where: str = "diffusion") -> None:
+        _check(self.prediction in ("epsilon", "sample"), f"{where}.prediction",
+               f"must be 'epsilon' or 'sample', got {self.prediction!r}")
         _check(self.schedule in ("linear", "scaled_linear"), f"{where}.schedule", f"must be 'linear' or 'scaled_linear', got {self.schedule!r}")
         _check(isinstance(self.train_steps, int) and self.train_steps >= 2, f"{where}.train_steps", "must be an int >= 2")
         _check(0 < self.beta_start < self.beta_end < 1, where, "need 0 < beta_start < beta_end < 1")

@@ -82,7 +82,8 @@ class EmoDiffusion(nn.Module):
             latents = {}
             for part, denoiser in self.denoisers.items():
                 def eps_fn(z_t, t, denoiser=denoiser):
-                    return denoiser.guided(z_t, t, cond, mask, emotion, intensity, scale)
+                    out = denoiser.guided(z_t, t, cond, mask, emotion, intensity, scale)
+                    return self.schedule.output_to_eps(z_t, t, out)
                 shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
                 z_T = None
                 if temperature != 1.0:

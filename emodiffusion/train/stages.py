@@ -96,11 +96,11 @@ class DenoiserLoss(nn.Module):
                                              emotion=emotion, lambda_lat=self.lambda_lat, lambda_apt=self.lambda_apt,
                                              upper_channels=upper_channels,
                                              to_vae_latent=m.latent_norm[part].denormalize,
-                                             apt_weighting=self.apt_weighting)
+                                             apt_weighting=self.apt_weighting, z0=z0[part])
                 out[f"{part}/lat"], out[f"{part}/apt"] = losses["lat"], losses["apt"]
                 part_total = losses["total"]
             else:
-                lat = ((eps - noise) ** 2).mean()
+                lat = m.schedule.lat_loss(eps, noise, z0[part])
                 out[f"{part}/lat"] = lat
                 part_total = self.lambda_lat * lat
             total = total + part_total
