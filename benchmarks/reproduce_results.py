@@ -165,7 +165,6 @@ def run_task(plan: Plan, name: str) -> dict:
         return train_denoiser(plan, name[len("denoiser-"):])
     if name.startswith("baseline-"):
         from emodiffusion.models.baselines.train import baseline_config, train_baseline
-        from emodiffusion.train.config import load_run_config
 
         bname = name[len("baseline-"):]
         run = _run_config(plan, name)

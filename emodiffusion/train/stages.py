@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -109,37 +110,39 @@ class DenoiserLoss(nn.Module):
 
 
 @torch.no_grad()
+@contextmanager
+def cropping(dataset: ClipDataset, mode: str):
+    """The dataset with another crop mode for a measuring pass, restored afterwards."""
+    saved = dataset.crop
+    dataset.crop = mode
+    try:
+        yield dataset
+    finally:
+        dataset.crop = saved
+
+
 @torch.no_grad()
 def fit_channel_stats(vae: DualVAE, dataset: ClipDataset, batch_size: int = 64) -> None:
     """Fit the VAE's per-channel standardisation to every training clip (all valid frames)."""
-    saved = dataset.crop
-    dataset.crop = "none"
-    try:
+    with cropping(dataset, "none"):
         frames = []
         for i in range(0, len(dataset), batch_size):
             batch = collate_clips([dataset[j] for j in range(i, min(i + batch_size, len(dataset)))])
             frames.append(batch["blendshapes"][batch["mask"]])
-        x = torch.cat(frames)[None]
-    finally:
-        dataset.crop = saved
-    vae.set_channel_stats(x)
+    vae.set_channel_stats(torch.cat(frames)[None])
 
 
 def fit_latent_normalizers(model: EmoDiffusion, dataset: ClipDataset, device, batch_size: int = 64) -> None:
     """Measure the frozen VAE's latents of every training clip (first ``max_frames`` frames,
     deterministic) and fit each part's normaliser to them."""
     model.vae.eval()
-    saved = dataset.crop
-    dataset.crop = "start"
-    try:
+    with cropping(dataset, "start"):
         per_part: dict[str, list[torch.Tensor]] = {p: [] for p in model.vae.part_names}
         for i in range(0, len(dataset), batch_size):
             batch = collate_clips([dataset[j] for j in range(i, min(i + batch_size, len(dataset)))])
             z = model.vae.encode(batch["blendshapes"].to(device), batch["mask"].to(device))
             for part, value in z.items():
                 per_part[part].append(value)
-    finally:
-        dataset.crop = saved
     for part, values in per_part.items():
         model.latent_norm[part].fit(torch.cat(values))
 
@@ -151,9 +154,7 @@ def adapter_reads_reconstructions(model: EmoDiffusion, dataset: ClipDataset, dev
     labelled = [i for i, r in enumerate(dataset.records) if r.emotion is not None][:max_clips]
     if not labelled:
         return {}
-    saved = dataset.crop
-    dataset.crop = "start"
-    try:
+    with cropping(dataset, "start"):
         hits_gt = hits_rec = 0
         for i in range(0, len(labelled), 64):
             batch = collate_clips([dataset[j] for j in labelled[i:i + 64]])
@@ -163,8 +164,6 @@ def adapter_reads_reconstructions(model: EmoDiffusion, dataset: ClipDataset, dev
                 return int((model.adapter(model.vae.regions.split(motion)[0], mask).argmax(-1) == emo).sum())
             hits_gt += hits(x)
             hits_rec += hits(rec)
-    finally:
-        dataset.crop = saved
     n = len(labelled)
     return {"clips": n, "accuracy_ground_truth": hits_gt / n, "accuracy_vae_reconstruction": hits_rec / n}
 
