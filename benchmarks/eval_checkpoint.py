@@ -26,7 +26,7 @@ from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.windowing import join_windows, plan_windows
+from emodiffusion.windowing import default_overlap, join_windows, plan_windows
 
 
 def region_errors(preds, gts) -> dict:
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     if a.run is not None:
         if a.window is None:
             p.error("--run needs --window (the run's data.max_frames)")
-        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=max(1, a.window // 4))
+        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=default_overlap(a.window))
     else:
         pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     t0 = time.perf_counter()

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion import metrics as M
+from emodiffusion.windowing import default_overlap
 
 SAMPLE_RATE = 16000
 
@@ -46,7 +47,7 @@ def build_predictor(plan, model: str, corpus):
         run = plan.runs[model]
         window = run["data"]["max_frames"]
         pipe = EmoDiffusionPipeline.from_run(run["train"]["out_dir"], window_frames=window,
-                                             overlap_frames=max(1, window // 4), steps=int(ev.get("steps", 50)),
+                                             overlap_frames=default_overlap(window), steps=int(ev.get("steps", 50)),
                                              temperature=float(ev.get("temperature", 1.0)))
         pipe.name = model
         return pipe, True
@@ -61,7 +62,7 @@ def build_predictor(plan, model: str, corpus):
         net = load_baseline(baseline_dir(run, model) / "model")
         stochastic = bool(plan.preset["baselines"][model].get("stochastic", False))
         return BaselinePredictor(net, name=model, steps=int(ev.get("steps", 50)) if stochastic else None,
-                                 window=window, overlap=max(1, window // 4)), stochastic
+                                 window=window, overlap=default_overlap(window)), stochastic
     raise ValueError(f"unknown model {model!r}")
 
 

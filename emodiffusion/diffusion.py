@@ -73,8 +73,8 @@ class NoiseSchedule:
         """The denoiser's noise estimate from its output (what DDIM steps with)."""
         return self.eps_from_z0(z_t, t, out) if self.cfg.prediction == "sample" else out
 
-    def lat_loss(self, out: torch.Tensor, noise: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
-        """L_lat: the MSE of the denoiser's output against what it predicts (noise, or z_0)."""
+    def lat_loss(self, out: torch.Tensor, noise: torch.Tensor, z0: torch.Tensor | None) -> torch.Tensor:
+        """L_lat: the MSE of the denoiser's output against what it predicts (noise, or z_0, which "sample" needs)."""
         return epsilon_loss(out, z0 if self.cfg.prediction == "sample" else noise)
 
     def training_targets(self, z0: torch.Tensor, *, generator: torch.Generator | None = None):

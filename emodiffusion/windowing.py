@@ -26,6 +26,11 @@ class Window:
         return self.stop - self.start
 
 
+def default_overlap(window: int) -> int:
+    """The crossfade used unless a checkpoint says otherwise: a quarter of the window (at least 1)."""
+    return max(1, window // 4)
+
+
 def plan_windows(frames: int, window: int, overlap: int) -> list[Window]:
     """Windows covering [0, frames): equal length ``window`` (one shorter window if frames < window)."""
     if frames <= 0:

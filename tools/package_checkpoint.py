@@ -14,6 +14,7 @@ import datetime
 from pathlib import Path
 
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.windowing import default_overlap
 
 
 def main(argv=None) -> int:
@@ -27,7 +28,7 @@ def main(argv=None) -> int:
     p.add_argument("--force", action="store_true")
     a = p.parse_args(argv)
     trained_on = {"corpus": a.corpus, "command": a.command, "packaged": datetime.date.today().isoformat()}
-    overlap = a.overlap if a.overlap is not None else max(1, a.window // 4)
+    overlap = a.overlap if a.overlap is not None else default_overlap(a.window)
     pipe = EmoDiffusionPipeline.from_run(a.run_dir, window_frames=a.window, overlap_frames=overlap,
                                          trained_on=trained_on)
     out = pipe.save_pretrained(a.out_dir, overwrite=a.force)

@@ -44,6 +44,7 @@ def evaluate_command(
     elif baseline is not None:
         from emodiffusion.checkpoint import CheckpointError
         from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
+        from emodiffusion.windowing import default_overlap
 
         if not Path(baseline + ".json").exists():
             typer.echo(f"error: --baseline {baseline}.json: not found; expected mean-face or the stem of a saved "
@@ -54,7 +55,7 @@ def evaluate_command(
         except CheckpointError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2)
-        predictor = BaselinePredictor(net, steps=steps, window=window, overlap=max(1, window // 4))
+        predictor = BaselinePredictor(net, steps=steps, window=window, overlap=default_overlap(window))
     else:
         from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
         from emodiffusion.pipeline import EmoDiffusionPipeline

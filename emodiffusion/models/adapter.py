@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.diffusion import NoiseSchedule, epsilon_loss
+from emodiffusion.diffusion import NoiseSchedule
 from emodiffusion.models.config import AdapterConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder
 from emodiffusion.models.vae import MotionVAE
@@ -118,7 +118,7 @@ def upper_denoiser_loss(
             raise ValueError(f"{name} must be frozen for L_apt (call emodiffusion.models.layers.freeze on it)")
     if z0 is None and schedule.cfg.prediction != "epsilon":
         raise ValueError("L_lat of a z_0-predicting denoiser needs the true z0")
-    lat = schedule.lat_loss(eps_pred, noise, z0) if z0 is not None else epsilon_loss(eps_pred, noise)
+    lat = schedule.lat_loss(eps_pred, noise, z0)
     out = {"lat": lat}
     if lambda_apt > 0:
         z0_hat = schedule.output_to_z0(z_t, t, eps_pred)
