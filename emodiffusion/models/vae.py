@@ -120,18 +120,23 @@ class MotionVAE(nn.Module):
         z, mu, logvar = self.encode(x, mask, sample=self.training, generator=generator)
         return self.decode(z, mask), mu, logvar
 
+    def reconstruction_loss(self, recon: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The configured reconstruction loss of motion ``recon`` against ``x`` (both [B, L, C],
+        in blendshape units) over valid frames, measured in standardised units."""
+        recon, x = self.standardize(recon), self.standardize(x)
+        if self.cfg.rec_loss == "mse":
+            per = (recon - x).pow(2)
+        else:
+            per = F.smooth_l1_loss(recon, x, reduction="none")
+        return masked_mean(per, mask)
+
     def loss(self, x: torch.Tensor, mask: torch.Tensor | None = None, *,
              generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """{"rec", "kl", "total"}: reconstruction over valid frames, KL, and their weighted sum."""
         if mask is None:
             mask = torch.ones(x.shape[:2], dtype=torch.bool, device=x.device)
         recon, mu, logvar = self(x, mask, generator=generator)
-        recon, x = self.standardize(recon), self.standardize(x)  # the loss in standardised units
-        if self.cfg.rec_loss == "mse":
-            per = (recon - x).pow(2)
-        else:
-            per = F.smooth_l1_loss(recon, x, reduction="none")
-        rec = masked_mean(per, mask)
+        rec = self.reconstruction_loss(recon, x, mask)
         kl = kl_to_standard_normal(mu, logvar)
         return {"rec": rec, "kl": kl, "total": self.cfg.rec_weight * rec + self.cfg.kl_weight * kl}
 

@@ -41,6 +41,12 @@ class StageConfig:
     lambda_lat: float = 1.0
     lambda_apt: float = 10.0
     apt_weighting: str = "uniform"     # "uniform" (eq. 5 as written) or "alpha_bar" (see models.adapter)
+    # beyond the paper: + lambda_rec * (reconstruction of the motion decoded from the z_0 estimate),
+    # for every region's denoiser (docs/model.md, "Decoded-motion loss"); 0 = the paper's losses
+    lambda_rec: float = 0.0
+    # beyond the paper: + lambda_audio_motion * (each frame's blendshapes regressed from the audio
+    # embedding by a linear head used only in training; docs/model.md, "Audio-motion loss")
+    lambda_audio_motion: float = 0.0
 
     def validate(self, where: str) -> None:
         for name in ("epochs", "batch_size"):
@@ -53,8 +59,9 @@ class StageConfig:
             raise ConfigError(f"{where}.max_steps: must be null or an int >= 1, got {self.max_steps!r}")
         if self.apt_weighting not in ("uniform", "alpha_bar"):
             raise ConfigError(f"{where}.apt_weighting: must be 'uniform' or 'alpha_bar', got {self.apt_weighting!r}")
-        if self.lambda_lat < 0 or self.lambda_apt < 0:
-            raise ConfigError(f"{where}: lambda_lat and lambda_apt must be >= 0")
+        for name in ("lambda_lat", "lambda_apt", "lambda_rec", "lambda_audio_motion"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{where}.{name}: must be >= 0, got {getattr(self, name)!r}")
 
 
 @dataclass

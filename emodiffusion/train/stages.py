@@ -17,14 +17,14 @@ import torch
 from torch import nn
 
 from emodiffusion.audio.augment import augment_clip
-from emodiffusion.blendshapes import FaceRegions
+from emodiffusion.blendshapes import NUM_CHANNELS, FaceRegions
 from emodiffusion.checkpoint import load_module, save_module
 from emodiffusion.data.corpus import CorpusError
 from emodiffusion.data.dataset import ClipDataset, collate_clips
 from emodiffusion.models.adapter import EmotionAdapter, upper_denoiser_loss
 from emodiffusion.models.layers import freeze
 from emodiffusion.models.pipeline import EmoDiffusion
-from emodiffusion.models.vae import DualVAE
+from emodiffusion.models.vae import DualVAE, masked_mean
 from emodiffusion.train.config import RunConfig
 
 KIND_VAE, KIND_ADAPTER, KIND_MODEL = "dual_vae", "emotion_adapter", "emodiffusion"
@@ -58,10 +58,15 @@ class AdapterLoss(nn.Module):
 class DenoiserLoss(nn.Module):
     """Trains the audio encoder's trainable part and every part's denoiser."""
 
-    def __init__(self, model: EmoDiffusion, lambda_lat: float, lambda_apt: float, apt_weighting: str = "uniform"):
+    def __init__(self, model: EmoDiffusion, lambda_lat: float, lambda_apt: float, apt_weighting: str = "uniform",
+                 lambda_rec: float = 0.0, lambda_audio_motion: float = 0.0):
         super().__init__()
         self.model = model
         self.lambda_lat, self.lambda_apt, self.apt_weighting = lambda_lat, lambda_apt, apt_weighting
+        self.lambda_rec, self.lambda_audio_motion = lambda_rec, lambda_audio_motion
+        # training only (not exported): makes the audio embedding carry each frame's motion
+        self.audio_motion_head = (nn.Linear(model.cfg.audio.out_dim, NUM_CHANNELS) if lambda_audio_motion > 0
+                                  else None)
         freeze(model.vae)
         freeze(model.adapter)
 
@@ -81,11 +86,18 @@ class DenoiserLoss(nn.Module):
             spf = round(enc.sample_rate / enc.fps)
             feats, audio_mask = enc.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
         cond = enc.project(feats, audio_mask)
+        regions = m.vae.split(frames)
+        out: dict[str, torch.Tensor] = {}
+        total = frames.new_zeros(())
+        if self.audio_motion_head is not None:
+            guess = m.vae.split(self.audio_motion_head(cond))  # standardised units, per region
+            per_part = [masked_mean((guess[p] - m.vae.parts[p].standardize(regions[p])).pow(2), mask)
+                        for p in m.vae.part_names]
+            out["audio_motion"] = torch.stack(per_part).mean()
+            total = total + self.lambda_audio_motion * out["audio_motion"]
         with torch.no_grad():
             z0 = {part: m.latent_norm[part].normalize(z) for part, z in m.vae.encode(frames, mask).items()}
         emotion, intensity = batch["emotion"], batch["intensity"]
-        out: dict[str, torch.Tensor] = {}
-        total = frames.new_zeros(())
         for part, denoiser in m.denoisers.items():
             t, noise, z_t = m.schedule.training_targets(z0[part], generator=generator)
             cond_emotion = denoiser.drop_conditions(emotion, generator=generator) if denoiser.emotion is not None else None
@@ -104,9 +116,23 @@ class DenoiserLoss(nn.Module):
                 lat = m.schedule.lat_loss(eps, noise, z0[part])
                 out[f"{part}/lat"] = lat
                 part_total = self.lambda_lat * lat
+            if self.lambda_rec > 0:
+                rec = self.decoded_motion_loss(part, z_t, t, eps, regions[part], mask)
+                out[f"{part}/rec"] = rec
+                part_total = part_total + self.lambda_rec * rec
             total = total + part_total
         out["total"] = total
         return out
+
+    def decoded_motion_loss(self, part: str, z_t, t, output, target, mask) -> torch.Tensor:
+        """The VAE's reconstruction loss of the motion decoded (through the frozen decoder, with
+        gradient) from the denoiser's z_0 estimate: it scores the estimate where the metrics do,
+        in motion space, so an uncertain estimate settles on the mean motion, not on the mean
+        latent (whose decoding can be far from any face)."""
+        m = self.model
+        vae = m.vae.parts[part]
+        z0_hat = m.latent_norm[part].denormalize(m.schedule.output_to_z0(z_t, t, output))
+        return vae.reconstruction_loss(vae.decode(z0_hat, mask), target, mask)
 
 
 @torch.no_grad()
@@ -248,8 +274,11 @@ def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device)
                     warnings.warn("the Emotion Adapter cannot tell emotions apart in the VAE's reconstructions, so "
                                   "L_apt will push the denoiser away from good noise estimates; train the VAE longer "
                                   "or set train.denoiser.lambda_apt=0", stacklevel=2)
-        loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting)
+        loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting, sc.lambda_rec,
+                            sc.lambda_audio_motion).to(device)
         trainable = nn.ModuleDict({"audio_encoder": model.audio_encoder, "denoisers": model.denoisers})
+        if loss.audio_motion_head is not None:
+            trainable["audio_motion_head"] = loss.audio_motion_head
         enc = model.audio_encoder
         spf = round(enc.sample_rate / enc.fps)
         use_cache = mc.audio.kind == "wav2vec2" and not run.train.augment.enabled
