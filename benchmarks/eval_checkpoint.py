@@ -1,13 +1,15 @@
 """The shipped checkpoint's figures on a corpus's test split (the Model issue's closing note).
 
     .venv/bin/python benchmarks/eval_checkpoint.py --corpus SYNTH [--checkpoint DIR] [--seeds 3]
-        [--out benchmarks/results/checkpoint_eval]
+        [--temperatures 1,0] [--averages 8] [--emotion-given] [--out benchmarks/results/checkpoint_eval]
 
 Reports (1) the VAE's reconstruction error per region (encode the ground truth window by window,
 as the pipeline generates, decode the mean latents, join the windows with the pipeline's
 crossfade: mean absolute error and FBE-style L2 per region), and (2) the full pipeline's errors from
 audio alone (mouth-region FBE, upper-face EBE and mean absolute error) next to the trivial
-baseline, the per-emotion mean face (given the true label). Writes JSON and Markdown.
+baseline, the per-emotion mean face (given the true label; also per emotion and intensity).
+``--averages K`` adds the mean of K samples (the central animation, docs/metrics.md), and
+``--emotion-given`` gives the pipeline each clip's true emotion and intensity. Writes JSON and Markdown.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
 from emodiffusion.windowing import default_overlap, join_windows, plan_windows
+from fbe_floor import mean_faces
 
 
 def region_errors(preds, gts) -> dict:
@@ -67,6 +70,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--temperatures", default="1,0", help="starting-noise scales to report (1 = plain sampling)")
+    p.add_argument("--averages", default="", help="also report the mean of K samples (temperature 1) for each K listed")
+    p.add_argument("--emotion-given", action="store_true",
+                   help="give the pipeline each clip's true emotion and intensity (an emotion-conditioned checkpoint)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/checkpoint_eval"))
     a = p.parse_args(argv)
     corpus = Corpus(a.corpus)
@@ -82,27 +88,37 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     vae = vae_reconstruction(pipe, gts)
     pipelines = {}
-    for temp in [float(x) for x in a.temperatures.split(",")]:
+    settings = [(f"temperature {float(x):g}", float(x), 1) for x in a.temperatures.split(",") if x]
+    settings += [(f"mean of {int(k)} samples", 1.0, int(k)) for k in a.averages.split(",") if k]
+    given = [{"emotion": r.emotion, "intensity": r.intensity} for r in recs] if a.emotion_given else [{}] * len(recs)
+    if a.emotion_given:
+        settings = [(label + ", emotion given", temp, average) for label, temp, average in settings]
+    for label, temp, average in settings:
         per_seed = []
         for seed in range(a.seeds if temp > 0 else 1):  # temperature 0 does not depend on the seed
-            preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp)
-                     for au, g in zip(audios, gts)]
+            preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp, average=average, **kw)
+                     for au, g, kw in zip(audios, gts, given)]
             per_seed.append(region_errors(preds, gts))
-        pipelines[temp] = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
+        pipelines[label] = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
     base = MeanFaceBaseline.fit(corpus)
     floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
+    cells = mean_faces(corpus, lambda r: (r.emotion, r.intensity))
+    floor_cells = region_errors([np.repeat(cells[(r.emotion, r.intensity)][None], g.shape[0], 0)
+                                 for g, r in zip(gts, recs)], gts)
     result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
               "checkpoint": str(a.run or a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
-              "vae_reconstruction": vae, "pipeline": {str(t): v for t, v in pipelines.items()}, "mean_face": floor,
+              "vae_reconstruction": vae, "pipeline": pipelines, "mean_face": floor, "mean_face_per_intensity": floor_cells,
               "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
     keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]
     lines = [f"# Checkpoint on {a.corpus} ({a.split}, {len(recs)} clips)", "",
              "| | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys),
              "| VAE reconstruction | " + " | ".join(f"{vae[k]:.4f}" for k in keys) + " |",
-             *[f"| pipeline from audio, temperature {t:g} ({pl['FBE']['n']} seed(s), mean ± 95%) | "
+             *[f"| pipeline from audio, {t} ({pl['FBE']['n']} seed(s), mean ± 95%) | "
                + " | ".join(f"{pl[k]['mean']:.4f}" + (f" ± {pl[k]['ci95']:.4f}" if pl[k]['n'] > 1 else "") for k in keys) + " |"
                for t, pl in pipelines.items()],
-             "| per-emotion mean face (true label) | " + " | ".join(f"{floor[k]:.4f}" for k in keys) + " |", "",
+             "| per-emotion mean face (true label) | " + " | ".join(f"{floor[k]:.4f}" for k in keys) + " |",
+             "| per-emotion-and-intensity mean face (true labels) | " + " | ".join(f"{floor_cells[k]:.4f}" for k in keys) + " |",
+             "",
              f"{result['machine']}; {result['seconds']:.0f} s."]
     fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)
     fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)

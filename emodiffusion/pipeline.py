@@ -39,6 +39,7 @@ class PipelineSettings:
     overlap_frames: int = 25        # 1 s of crossfade between windows
     steps: int = 50                 # DDIM steps
     temperature: float = 1.0        # scale of DDIM's starting noise (0: one central animation)
+    average: int = 1                # > 1: the frame-wise mean of this many samples (the central animation)
     silence_gate: bool = True
     silence_floor_db: float = -50.0
     batch_windows: int = 16         # windows generated together
@@ -52,6 +53,8 @@ class PipelineSettings:
         s = cls(**d)
         if not (s.window_frames > 0 and 0 <= s.overlap_frames < s.window_frames):
             raise ValueError(f"{where}: need window_frames > 0 and 0 <= overlap_frames < window_frames")
+        if not (isinstance(s.average, int) and s.average >= 1):
+            raise ValueError(f"{where}: average must be an integer >= 1, got {s.average!r}")
         return s
 
 
@@ -123,7 +126,7 @@ class EmoDiffusionPipeline:
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
-                 max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
+                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
         audio = self.load(source, sample_rate, max_duration=max_duration)
         hop = int(SAMPLE_RATE / MODEL_FPS)
         frames = max(1, int(round(len(audio) / hop)))
@@ -157,7 +160,8 @@ class EmoDiffusionPipeline:
                       "intensity": torch.full((len(chunk),), inten_t)}
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
                                        steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
-                                       temperature=s.temperature if temperature is None else temperature, **kw)
+                                       temperature=s.temperature if temperature is None else temperature,
+                                       average=s.average if average is None else average, **kw)
             y = y.float().cpu().numpy()
             outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
         values = join_windows(windows, outputs, frames)
@@ -178,9 +182,11 @@ class EmoDiffusionPipeline:
     name = "emodiffusion"
 
     def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0,
-                steps: int | None = None, temperature: float | None = None) -> np.ndarray:
+                steps: int | None = None, temperature: float | None = None, average: int | None = None,
+                emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
         """[frames, 51] for 16 kHz ``audio``: the last frame held (or frames cut) to match."""
-        y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature).values
+        y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature, average=average,
+                 emotion=emotion, intensity=intensity).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

@@ -51,3 +51,8 @@ def test_evaluate_mean_face_writes_json_and_markdown(tmp_path):
     assert "| mean-face | 1 |" in out.with_suffix(".md").read_text()
     r = CliRunner().invoke(app, args)  # no silent overwrite
     assert r.exit_code == 2 and "already exists" in r.output
+
+
+def test_animate_refuses_a_zero_average_before_loading_anything(tmp_path):
+    r = CliRunner().invoke(app, ["animate", str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.csv"), "--average", "0"])
+    assert r.exit_code == 2 and "average must be >= 1" in r.output

@@ -93,3 +93,22 @@ def test_temperature_zero_is_one_central_animation(pipe):
     np.testing.assert_array_equal(a, b)  # the seed no longer matters
     with pytest.raises(ValueError, match="temperature"):
         pipe(audio, 16000, temperature=-1.0)
+
+
+def test_average_is_the_mean_of_that_many_samples(pipe):
+    m = pipe.model
+    audio = torch.from_numpy(speech_like(0.8))[None].repeat(2, 1)
+    audio[1] *= 0.5
+    avg, mask = m.generate(audio, average=3, generator=torch.Generator().manual_seed(5))
+    each, each_mask = m.generate(audio.repeat_interleave(3, dim=0), generator=torch.Generator().manual_seed(5))
+    assert avg.shape == (2, 20, 51) and torch.equal(mask, each_mask[::3])
+    torch.testing.assert_close(avg, each.reshape(2, 3, 20, 51).mean(1))
+    # the mean of samples varies less across seeds than one sample does
+    def spread(k):
+        runs = [pipe(audio[0].numpy(), 16000, seed=s, average=k).values for s in range(4)]
+        return np.std(np.stack(runs), axis=0).mean()
+    assert spread(4) < spread(1)
+    with pytest.raises(ValueError, match="average"):
+        m.generate(audio, average=0)
+    with pytest.raises(ValueError, match="average"):
+        PipelineSettings.from_json({"average": 0}, where="pipeline.json")

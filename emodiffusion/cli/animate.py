@@ -37,6 +37,7 @@ def animate_command(
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps (default from the checkpoint: 50)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
     temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), 0 one central animation"),
+    average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central animation (lowest error, blinks blurred)"),
     emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion (needs an emotion-conditioned checkpoint)"),
     intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
@@ -54,6 +55,8 @@ def animate_command(
         raise typer.BadParameter(f"fps must be 25, 30 or 60, got {fps:g}", param_hint="--fps")
     if steps is not None and steps < 1:
         raise typer.BadParameter("steps must be >= 1", param_hint="--steps")
+    if average is not None and average < 1:
+        raise typer.BadParameter("average must be >= 1", param_hint="--average")
     targets = output_paths(audio, out, fmt)
     for t in targets:  # refuse before spending any time on generation
         try:
@@ -70,7 +73,7 @@ def animate_command(
     for src, dst in zip(audio, targets):
         try:
             anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
-                        temperature=temperature)
+                        temperature=temperature, average=average)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1

@@ -66,13 +66,25 @@ class EmoDiffusion(nn.Module):
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
                  generator: torch.Generator | None = None,
-                 temperature: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+                 temperature: float = 1.0, average: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]).
 
         ``temperature`` scales the starting noise of DDIM: 1 samples the learned distribution
         (diverse: blinks and gaze differ per seed), 0 starts every region from z_T = 0 and gives
         one central, deterministic animation per audio (closer to the average face).
+        ``average`` > 1 draws that many samples per audio and returns their frame-wise mean: an
+        estimate of the expected motion given the audio (what FBE rewards, docs/metrics.md), at
+        ``average`` times the cost.
         """
+        if average < 1:
+            raise ValueError(f"average must be >= 1, got {average}")
+        if average > 1:
+            B = audio.shape[0]
+            rep = lambda v: None if v is None else v.repeat_interleave(average, dim=0)
+            y, mask = self.generate(rep(audio), rep(lengths), num_frames=num_frames, emotion=rep(emotion),
+                                    intensity=rep(intensity), steps=steps, eta=eta, guidance_scale=guidance_scale,
+                                    generator=generator, temperature=temperature)
+            return y.reshape(B, average, *y.shape[1:]).mean(1), mask[::average]
         was_training = self.training
         self.eval()
         try:
