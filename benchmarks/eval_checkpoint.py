@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     base = MeanFaceBaseline.fit(corpus)
     floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
     cells = mean_faces(corpus, lambda r: (r.emotion, r.intensity))
-    floor_cells = region_errors([np.repeat(cells[(r.emotion, r.intensity)][None], g.shape[0], 0)
+    floor_cells = region_errors([np.repeat(cells.get((r.emotion, r.intensity), base.overall)[None], g.shape[0], 0)
                                  for g, r in zip(gts, recs)], gts)
     result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
               "checkpoint": str(a.run or a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,

@@ -109,14 +109,13 @@ def main(argv=None) -> int:
         gts.append(stored)
         sampled.append(draws[0])
         central.append(np.mean(draws, axis=0))
-    pairs = [(r, None) for r in recs]
     by_emotion = mean_faces(corpus, lambda r: r.emotion)
     by_cell = mean_faces(corpus, lambda r: (r.emotion, r.intensity))
     rows = {
         "per-emotion mean face (true label)": [np.repeat(by_emotion[r.emotion][None], g.shape[0], 0)
-                                               for (r, _), g in zip(pairs, gts)],
+                                               for r, g in zip(recs, gts)],
         "per-emotion-and-intensity mean face (true labels)": [np.repeat(by_cell[(r.emotion, r.intensity)][None], g.shape[0], 0)
-                                                              for (r, _), g in zip(pairs, gts)],
+                                                              for r, g in zip(recs, gts)],
         "ideal sampler (another performance of the same audio)": sampled,
         f"ideal deterministic (mean of {a.draws} performances)": central,
     }
@@ -124,14 +123,14 @@ def main(argv=None) -> int:
     results = {name: {"mouth_FBE": metrics.fbe(v, gts, mo), "upper_FBE": metrics.fbe(v, gts, up),
                       "FBE": metrics.fbe(v, gts), "EBE": metrics.ebe(v, gts)} for name, v in rows.items()}
     wall = time.time() - t0
-    lines = [f"# FBE floor on {a.corpus.name} ({a.split}, {len(pairs)} clips)", "",
+    lines = [f"# FBE floor on {a.corpus.name} ({a.split}, {len(recs)} clips)", "",
              "| predictor | mouth FBE | upper FBE | FBE | EBE |", "|---|---|---|---|---|"]
     lines += [f"| {n} | {r['mouth_FBE']:.4f} | {r['upper_FBE']:.4f} | {r['FBE']:.4f} | {r['EBE']:.4f} |"
               for n, r in results.items()]
     lines += ["", f"{platform.machine()}, {wall:.0f} s; `benchmarks/fbe_floor.py --corpus {a.corpus.name} "
               f"--draws {a.draws}" + (f" --limit {a.limit}" if a.limit else "") + "`"]
     print("\n".join(lines))
-    fileio.write_json(a.out.with_suffix(".json"), {"corpus": str(a.corpus), "clips": len(pairs), "draws": a.draws,
+    fileio.write_json(a.out.with_suffix(".json"), {"corpus": str(a.corpus), "clips": len(recs), "draws": a.draws,
                                                    "results": results, "wall_s": wall}, overwrite=True)
     fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
     return 0

@@ -3,18 +3,15 @@ audio-motion loss (lambda_audio_motion). Both default to 0 (the paper's losses o
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
-from emodiffusion.data.corpus import CorpusWriter
-from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.config import ConfigError
-from emodiffusion.models.layers import freeze
 from emodiffusion.models.pipeline import EmoDiffusion, load_emodiffusion
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import DenoiserLoss
+from tests.helpers import make_tiny_corpus
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "tiny-test.json"
@@ -104,15 +101,7 @@ def test_negative_weights_are_refused_with_the_key():
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("corpus")
-    rng = np.random.default_rng(0)
-    with CorpusWriter(root, name="tiny") as w:
-        for i in range(10):
-            frames = int(rng.integers(15, 30))
-            w.add(f"c{i:03d}", rng.normal(0, 0.1, frames * 640).clip(-1, 1).astype(np.float32),
-                  rng.random((frames, 51)).astype(np.float32), split="val" if i % 5 == 4 else "train",
-                  emotion=EMOTIONS[i % 9], intensity=1.0)
-    return root
+    return make_tiny_corpus(tmp_path_factory.mktemp("corpus") / "c", n_clips=8, frames=20)
 
 
 def test_a_run_with_both_losses_logs_them_and_exports_without_the_head(corpus, tmp_path):
