@@ -38,6 +38,8 @@ from emodiffusion.data.corpus import Corpus
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.windowing import default_overlap
+from fbe_floor import mean_faces
 
 
 def load_audio_motion_head(run: Path, dim: int):
@@ -64,7 +66,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/pipeline_limits"))
     a = p.parse_args(argv)
     t0 = time.perf_counter()
-    pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=max(1, a.window // 4))
+    pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=default_overlap(a.window))
     m = pipe.model.eval()
     corpus = Corpus(a.corpus)
     recs = [r for r in corpus.split("test") if r.frames >= a.window][: a.clips]
@@ -94,8 +96,7 @@ def main(argv=None) -> int:
         head = load_audio_motion_head(a.run, cond.shape[-1])
         if head is not None:
             parts = m.vae.split(head(cond))
-            motion = m.vae.merge({k: v * m.vae.parts[k].channel_std + m.vae.parts[k].channel_mean if m.vae.parts[k].cfg.normalize else v
-                                  for k, v in parts.items()})
+            motion = m.vae.merge({k: m.vae.parts[k].destandardize(v) for k, v in parts.items()})
             score("audio-motion head (linear readout of the audio embedding)", motion)
             score("  the same, encoded and decoded by the VAE", m.vae.decode(m.vae.encode(motion, mask), mask))
         samples = [m.generate(audio, num_frames=W, generator=g)[0] for _ in range(a.samples)]
@@ -118,14 +119,9 @@ def main(argv=None) -> int:
                 raise SystemExit(f"{a.run}: trained without emotion conditioning; drop --emotion-given")
             emo = torch.tensor([EMOTIONS.index(r.emotion) for r in recs])
             inten = torch.tensor([float(r.intensity) for r in recs])
-            cells: dict = {}
-            for r in corpus.split("train"):
-                s_, n_ = cells.get((r.emotion, r.intensity), (0.0, 0))
-                b = corpus.load_blendshapes(r).astype(np.float64)
-                cells[(r.emotion, r.intensity)] = (s_ + b.sum(0), n_ + b.shape[0])
+            cells = mean_faces(corpus, lambda r: (r.emotion, r.intensity))
             score("per-emotion-and-intensity mean face (true labels)",
-                  [np.repeat((cells[(r.emotion, r.intensity)][0] / cells[(r.emotion, r.intensity)][1])[None], W, 0)
-                   for r in recs])
+                  [np.repeat(cells[(r.emotion, r.intensity)][None], W, 0) for r in recs])
             given = [m.generate(audio, num_frames=W, generator=g, emotion=emo, intensity=inten)[0] for _ in range(a.samples)]
             score("pipeline, emotion given: one sample", given[0])
             score("pipeline, emotion given: temperature 0",

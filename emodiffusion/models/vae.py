@@ -68,6 +68,10 @@ class MotionVAE(nn.Module):
     def standardize(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.channel_mean) / self.channel_std if self.cfg.normalize else x
 
+    def destandardize(self, y: torch.Tensor) -> torch.Tensor:
+        """The inverse of ``standardize``: standardised units back to blendshape units."""
+        return y * self.channel_std + self.channel_mean if self.cfg.normalize else y
+
     def _check_input(self, x: torch.Tensor, mask: torch.Tensor | None) -> None:
         if x.ndim != 3 or x.shape[-1] != self.channels:
             raise ValueError(f"VAE input must be [batch, frames, {self.channels}], got {list(x.shape)}")
@@ -109,9 +113,7 @@ class MotionVAE(nn.Module):
         queries = self.pos(z.new_zeros(z.shape[0], mask.shape[1], self.cfg.latent_dim))
         memory = z if self.unpack is None else self.unpack(z).reshape(z.shape[0], -1, self.cfg.latent_dim)
         h = self.decoder(queries, memory, mask)
-        y = self.output_proj(h)
-        if self.cfg.normalize:
-            y = y * self.channel_std + self.channel_mean
+        y = self.destandardize(self.output_proj(h))
         return y * mask.unsqueeze(-1).to(h.dtype)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None, *, generator: torch.Generator | None = None):
