@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from emodiffusion import fileio
+from emodiffusion.animation import Animation
 from emodiffusion.audio.loading import SAMPLE_RATE, AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
@@ -56,18 +57,6 @@ class PipelineSettings:
         if not (isinstance(s.average, int) and s.average >= 1):
             raise ValueError(f"{where}: average must be an integer >= 1, got {s.average!r}")
         return s
-
-
-@dataclass
-class Animation:
-    values: np.ndarray              # [T, 51] model51 order
-    fps: float
-    names: tuple = MODEL_51
-    clamped: int = 0                # model outputs outside 0..1 that were brought into range
-
-    @property
-    def duration(self) -> float:
-        return self.values.shape[0] / self.fps
 
 
 class EmoDiffusionPipeline:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion import fileio
+from emodiffusion.animation import Animation
 from emodiffusion.blendshapes import (
     APPLE_52, LIVE_LINK_ROTATIONS, MODEL_51, NUM_CHANNELS, VALUE_RANGE, VALUE_TOLERANCE, reorder,
 )
@@ -35,16 +36,6 @@ class ExportResult:
     frames: int
     fps: float
     notes: list[str] = field(default_factory=list)   # what the user should know (e.g. unmatched names)
-
-
-@dataclass
-class Animation:
-    """An animation read back from a file: 51 channels, its rate, optional rotations."""
-
-    values: np.ndarray                 # float32 [T, 51], MODEL_51 order
-    fps: float
-    rotations: np.ndarray | None = None  # float32 [T, 9], LIVE_LINK_ROTATIONS order
-    source_format: str = ""
 
 
 # ---------------------------------------------------------------------------------------------
