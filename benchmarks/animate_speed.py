@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from emodiffusion import fileio
-from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.pipeline import EmoDiffusionPipeline
 
 

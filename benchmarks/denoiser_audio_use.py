@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.pipeline import EmoDiffusionPipeline
 

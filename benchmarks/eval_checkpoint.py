@@ -24,7 +24,7 @@ import torch
 
 from emodiffusion import fileio, metrics
 from emodiffusion.blendshapes import DEFAULT_REGIONS
-from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline

@@ -16,7 +16,7 @@ import torch
 
 from emodiffusion.blendshapes import channel_index
 from emodiffusion.data.dataset import ClipDataset, collate_clips
-from emodiffusion.models.pipeline import load_emodiffusion
+from emodiffusion.models.emodiffusion import load_emodiffusion
 
 
 def main() -> None:

@@ -15,7 +15,7 @@ import time
 import torch
 
 from emodiffusion.models.layers import freeze
-from emodiffusion.models.pipeline import EmoDiffusion
+from emodiffusion.models.emodiffusion import EmoDiffusion
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import AdapterLoss, DenoiserLoss, VAELoss
 

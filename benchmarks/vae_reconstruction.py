@@ -23,7 +23,7 @@ from emodiffusion.checkpoint import load_module, read_sidecar
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.models.config import DualVAEConfig
-from emodiffusion.models.pipeline import upgrade_saved_config
+from emodiffusion.models.emodiffusion import upgrade_saved_config
 from emodiffusion.models.vae import DualVAE
 from emodiffusion.train.stages import KIND_VAE, stage_model_path
 

@@ -96,7 +96,7 @@ def corpus_only(root: Path, force: bool) -> int:
 
 
 def main(argv=None) -> int:
-    from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+    from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("demo-out"))

@@ -2,7 +2,7 @@
 
     audio file / array --(audio.loading: any rate, mono or stereo -> 16 kHz mono)
       -> windows of the training length (windowing.plan_windows)
-      -> EmoDiffusion.generate per window, all windows in one batch (models/pipeline.py)
+      -> EmoDiffusion.generate per window, all windows in one batch (models/emodiffusion.py)
       -> windows joined by a crossfade; mouth brought to rest in silence (windowing)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
 
@@ -28,6 +28,8 @@ from emodiffusion.emotions import EMOTIONS, normalize_emotion
 from emodiffusion.export.files import resample_linear
 from emodiffusion.windowing import join_windows, plan_windows, silence_gate
 
+#: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "default"
 PIPELINE_JSON = "pipeline.json"
 MODEL_STEM = "emodiffusion"
 MODEL_FPS = 25.0
@@ -68,7 +70,7 @@ class EmoDiffusionPipeline:
     # ---------------------------------------------------------------- files
     @classmethod
     def from_pretrained(cls, folder: str | Path, *, device: str | torch.device = "cpu") -> "EmoDiffusionPipeline":
-        from emodiffusion.models.pipeline import load_emodiffusion
+        from emodiffusion.models.emodiffusion import load_emodiffusion
 
         folder = Path(folder)
         if not folder.is_dir():
@@ -85,7 +87,7 @@ class EmoDiffusionPipeline:
     @classmethod
     def from_run(cls, run_dir: str | Path, *, window_frames: int = 100, **settings) -> "EmoDiffusionPipeline":
         """The model a finished ``emodiffusion train`` run wrote (``<out_dir>/emodiffusion``)."""
-        from emodiffusion.models.pipeline import load_emodiffusion
+        from emodiffusion.models.emodiffusion import load_emodiffusion
 
         stem = Path(run_dir) / MODEL_STEM
         return cls(load_emodiffusion(stem), PipelineSettings(window_frames=window_frames, **settings))

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from emodiffusion.diffusion import NoiseSchedule
+from emodiffusion.schedulers import NoiseSchedule
 from emodiffusion.emotions import NUM_EMOTIONS
 from emodiffusion.models.adapter import EmotionAdapter, labelled_cross_entropy, upper_denoiser_loss
 from emodiffusion.models.config import AdapterConfig, DenoiserConfig, TransformerConfig, VAEConfig

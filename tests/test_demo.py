@@ -8,7 +8,7 @@ import torch
 from emodiffusion import demo
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.config import ModelConfig
-from emodiffusion.models.pipeline import EmoDiffusion
+from emodiffusion.models.emodiffusion import EmoDiffusion
 from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings
 
 TINY = json.loads((Path(__file__).resolve().parents[1] / "configs" / "tiny-test.json").read_text())["model"]

@@ -89,7 +89,7 @@ def test_bad_shapes():
 def test_whole_model_generate_and_latent_normaliser():
     from emodiffusion.models.config import (AdapterConfig, AudioEncoderConfig, DenoiserConfig, DiffusionConfig,
                                             DualVAEConfig, ModelConfig, VAEConfig)
-    from emodiffusion.models.pipeline import EmoDiffusion, LatentNormalizer
+    from emodiffusion.models.emodiffusion import EmoDiffusion, LatentNormalizer
 
     torch.manual_seed(0)
     cfg = ModelConfig(audio=AudioEncoderConfig(out_dim=16, n_mels=20, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0)),

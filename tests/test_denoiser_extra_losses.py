@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from emodiffusion.models.config import ConfigError
-from emodiffusion.models.pipeline import EmoDiffusion, load_emodiffusion
+from emodiffusion.models.emodiffusion import EmoDiffusion, load_emodiffusion
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import DenoiserLoss

@@ -4,8 +4,8 @@ model the checkpoint holds, and the pipeline settings must fit its training wind
 import json
 from pathlib import Path
 
-from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
-from emodiffusion.models.pipeline import upgrade_saved_config
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT
+from emodiffusion.models.emodiffusion import upgrade_saved_config
 from emodiffusion.train.config import load_run_config
 
 REPO = Path(__file__).resolve().parents[1]

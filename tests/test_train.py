@@ -13,7 +13,7 @@ from emodiffusion.data.corpus import CorpusWriter
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.fileio import OutputExistsError
 from emodiffusion.models.config import ConfigError
-from emodiffusion.models.pipeline import load_emodiffusion
+from emodiffusion.models.emodiffusion import load_emodiffusion
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
 

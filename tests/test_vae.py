@@ -157,7 +157,7 @@ def test_decoder_memory_tokens_give_frames_different_mixtures():
 
 def test_checkpoints_from_before_standardisation_load_without_it():
     from emodiffusion.models.config import ModelConfig
-    from emodiffusion.models.pipeline import upgrade_saved_config
+    from emodiffusion.models.emodiffusion import upgrade_saved_config
 
     saved = ModelConfig().to_json()
     del saved["vae"]["vae"]["normalize"]

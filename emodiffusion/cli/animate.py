@@ -7,8 +7,7 @@ from typing import List, Optional
 
 import typer
 
-#: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "default"
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
 FORMAT_SUFFIX = {"csv": ".csv", "npy": ".npy", "json": ".json", "npz": ".npz", "glb": ".glb", "a2f": ".json"}
 FORMAT_NAME = {"csv": "livelinkface-csv", "npy": "npy", "json": "arkit-json", "npz": "npz", "glb": "glb",

@@ -12,7 +12,7 @@ from typing import Annotated, Optional
 import typer
 
 from emodiffusion.data.importers import ImportOptions, import_captures, parse_emotion_map
-from emodiffusion.data.importers.pipeline import INPUT_ERRORS
+from emodiffusion.data.importers.write_corpus import INPUT_ERRORS
 from emodiffusion.fileio import OutputExistsError
 
 app = typer.Typer(help="Import real captures into a corpus folder.", no_args_is_help=True)

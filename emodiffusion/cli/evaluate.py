@@ -57,7 +57,7 @@ def evaluate_command(
             raise typer.Exit(2)
         predictor = BaselinePredictor(net, steps=steps, window=window, overlap=default_overlap(window))
     else:
-        from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+        from emodiffusion.pipeline import DEFAULT_CHECKPOINT
         from emodiffusion.pipeline import EmoDiffusionPipeline
 
         predictor = EmoDiffusionPipeline.from_pretrained(checkpoint or DEFAULT_CHECKPOINT)

@@ -7,6 +7,6 @@
 - ``adapter``  EmotionAdapter (F_apt) and the L_upper loss
 - ``pipeline`` EmoDiffusion, the whole model with ``generate``
 
-(Nothing is imported here, so ``emodiffusion.diffusion`` can depend on ``models.config`` without
+(Nothing is imported here, so ``emodiffusion.schedulers`` can depend on ``models.config`` without
 a cycle.)
 """

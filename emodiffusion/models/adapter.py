@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.diffusion import NoiseSchedule
+from emodiffusion.schedulers import NoiseSchedule
 from emodiffusion.models.config import AdapterConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder
 from emodiffusion.models.vae import MotionVAE

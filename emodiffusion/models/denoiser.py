@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from emodiffusion.diffusion import classifier_free_guidance
+from emodiffusion.schedulers import classifier_free_guidance
 from emodiffusion.emotions import NUM_EMOTIONS
 from emodiffusion.models.config import DenoiserConfig
 from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder,

@@ -23,7 +23,7 @@ from emodiffusion.data.corpus import CorpusError
 from emodiffusion.data.dataset import ClipDataset, collate_clips
 from emodiffusion.models.adapter import EmotionAdapter, upper_denoiser_loss
 from emodiffusion.models.layers import freeze
-from emodiffusion.models.pipeline import EmoDiffusion
+from emodiffusion.models.emodiffusion import EmoDiffusion
 from emodiffusion.models.vae import DualVAE, masked_mean
 from emodiffusion.train.config import RunConfig
 

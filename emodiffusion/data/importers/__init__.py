@@ -22,7 +22,7 @@ from emodiffusion.data.importers.beat import read_beat_json
 from emodiffusion.data.importers.common import Capture, CaptureImportError, ImportOptions, parse_emotion_map
 from emodiffusion.data.importers.emotalk import read_emotalk_npy
 from emodiffusion.data.importers.livelinkface import LiveLinkTake, read_livelinkface_csv
-from emodiffusion.data.importers.pipeline import ImportReport, Reader, run_import
+from emodiffusion.data.importers.write_corpus import ImportReport, Reader, run_import
 from emodiffusion.data.importers.resampling import grid_frame_count, resample_to_grid
 
 

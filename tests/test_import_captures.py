@@ -14,7 +14,7 @@ from emodiffusion.cli.corpus_import import app
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.data.importers import CaptureImportError, ImportOptions, import_captures, parse_emotion_map
 from emodiffusion.data.importers.common import resolve_emotion
-from emodiffusion.data.importers.pipeline import align_audio, find_audio
+from emodiffusion.data.importers.write_corpus import align_audio, find_audio
 from emodiffusion.data.importers.resampling import gap_frames, grid_frame_count, resample_to_grid
 
 from tests.test_import_livelinkface import ramp_values, timecodes, write_take

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from emodiffusion.diffusion import NoiseSchedule, classifier_free_guidance, epsilon_loss, make_betas
+from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance, epsilon_loss, make_betas
 from emodiffusion.models.config import ConfigError, DiffusionConfig
 
 

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.diffusion import NoiseSchedule
+from emodiffusion.schedulers import NoiseSchedule
 from emodiffusion.models.adapter import EmotionAdapter
 from emodiffusion.models.config import ModelConfig
 from emodiffusion.models.denoiser import LatentDenoiser
