@@ -19,8 +19,9 @@ from emodiffusion import fileio
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.evaluate import evaluate, format_markdown
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
-from emodiffusion.models.baselines.registry import BASELINES, BaselinePredictor, load_baseline
-from emodiffusion.models.baselines.train import baseline_config, train_baseline
+from emodiffusion.evaluate import BaselinePredictor
+from emodiffusion.models.baselines.registry import BASELINES, load_baseline
+from emodiffusion.train.baselines import baseline_config, train_baseline
 from emodiffusion.train.config import load_run_config
 
 

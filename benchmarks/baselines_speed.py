@@ -16,7 +16,7 @@ import time
 import torch
 
 from emodiffusion.models.baselines.registry import BASELINES, build_baseline
-from emodiffusion.models.baselines.train import baseline_config
+from emodiffusion.train.baselines import baseline_config
 from emodiffusion.train.config import load_run_config
 
 

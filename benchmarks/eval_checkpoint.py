@@ -28,7 +28,8 @@ from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.windowing import default_overlap, join_windows, plan_windows
+from emodiffusion.timing import default_overlap
+from emodiffusion.pipeline import join_windows, plan_windows
 from fbe_floor import mean_faces
 
 

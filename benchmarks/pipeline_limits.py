@@ -38,7 +38,7 @@ from emodiffusion.data.corpus import Corpus
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.windowing import default_overlap
+from emodiffusion.timing import default_overlap
 from fbe_floor import mean_faces
 
 

@@ -164,7 +164,7 @@ def run_task(plan: Plan, name: str) -> dict:
     if name.startswith("denoiser-"):
         return train_denoiser(plan, name[len("denoiser-"):])
     if name.startswith("baseline-"):
-        from emodiffusion.models.baselines.train import baseline_config, train_baseline
+        from emodiffusion.train.baselines import baseline_config, train_baseline
 
         bname = name[len("baseline-"):]
         run = _run_config(plan, name)

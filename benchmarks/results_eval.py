@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion import metrics as M
-from emodiffusion.windowing import default_overlap
+from emodiffusion.timing import default_overlap
 
 SAMPLE_RATE = 16000
 
@@ -52,8 +52,9 @@ def build_predictor(plan, model: str, corpus):
         pipe.name = model
         return pipe, True
     if model in plan.preset["baselines"]:
-        from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
-        from emodiffusion.models.baselines.train import baseline_dir
+        from emodiffusion.evaluate import BaselinePredictor
+        from emodiffusion.models.baselines.registry import load_baseline
+        from emodiffusion.train.baselines import baseline_dir
         from emodiffusion.models.config import from_dict
         from emodiffusion.train.config import RunConfig
 

@@ -6,6 +6,7 @@ parts. Fields beyond values and fps are optional and carried through conversions
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,3 +31,24 @@ class Animation:
     @property
     def duration(self) -> float:
         return self.values.shape[0] / self.fps
+
+
+def resample_linear(values: np.ndarray, fps_in: float, fps_out: float, frames_out: int | None = None) -> np.ndarray:
+    """Linear interpolation of [T, C] curves from ``fps_in`` onto the grid t = k / fps_out.
+
+    The new grid starts at 0 and covers the whole clip: when the old last frame falls between
+    two new samples, the last new sample (less than one new frame later) holds the final value,
+    so that the animation never ends before the audio does. ``frames_out`` sets the length
+    instead (the inference pipeline sizes it from the audio); values are held past the ends.
+    """
+    values = np.asarray(values)
+    if fps_in == fps_out and frames_out in (None, len(values)):
+        return values.copy()
+    duration = (len(values) - 1) / fps_in
+    n_out = frames_out if frames_out is not None else int(math.ceil(duration * fps_out - 1e-6)) + 1
+    t_in = np.arange(len(values)) / fps_in
+    t_out = np.arange(n_out) / fps_out
+    out = np.empty((n_out, values.shape[1]), dtype=values.dtype)
+    for c in range(values.shape[1]):
+        out[:, c] = np.interp(t_out, t_in, values[:, c])
+    return out

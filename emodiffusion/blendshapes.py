@@ -232,18 +232,9 @@ class FaceRegions:
         return tuple(MODEL_51[i] for i in self.mouth)
 
     def split(self, frames):
-        """(..., 51) -> ((..., n_upper), (..., n_mouth)); numpy arrays or torch tensors."""
+        """(..., 51) -> ((..., n_upper), (..., n_mouth)); numpy arrays or torch tensors (the inverse:
+        ``DualVAE.merge``)."""
         return frames[..., list(self.upper)], frames[..., list(self.mouth)]
-
-    def merge(self, upper, mouth):
-        """Inverse of ``split``."""
-        if hasattr(upper, "new_zeros"):  # torch
-            out = upper.new_zeros(upper.shape[:-1] + (NUM_CHANNELS,))
-        else:
-            out = np.zeros(upper.shape[:-1] + (NUM_CHANNELS,), dtype=np.result_type(upper, mouth))
-        out[..., list(self.upper)] = upper
-        out[..., list(self.mouth)] = mouth
-        return out
 
     def to_json(self) -> dict:
         return {"upper": list(self.upper_names)}

@@ -11,9 +11,14 @@ import time
 from typing import Protocol, Sequence
 
 import numpy as np
+import torch
+from torch import nn
 
 from emodiffusion import metrics as M
+from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.data.corpus import ClipRecord, Corpus
+from emodiffusion.pipeline import join_windows, plan_windows
+from emodiffusion.timing import default_overlap, samples_per_frame
 
 
 class Predictor(Protocol):
@@ -21,6 +26,56 @@ class Predictor(Protocol):
 
     def predict(self, audio: np.ndarray, frames: int, *, record: ClipRecord | None = None,
                 seed: int = 0) -> np.ndarray: ...
+
+
+class BaselinePredictor:
+    """``predict(audio, frames, *, record, seed) -> [frames, 51]`` (emodiffusion.evaluate's protocol).
+
+    The whole clip goes through the model in one pass unless ``window`` is set; then long audio is
+    cut into overlapping windows joined by the pipeline's crossfade (the models have no
+    length cap, but an autoregressive roll-out costs O(T^2) per frame).
+    """
+
+    def __init__(self, model: nn.Module, *, name: str | None = None, steps: int | None = None,
+                 window: int | None = None, overlap: int | None = None, device: str | torch.device = "cpu"):
+        if window is not None:
+            overlap = default_overlap(window) if overlap is None else overlap
+            plan_windows(window, window, overlap)  # validates window / overlap now, not mid-evaluation
+        self.model = model.to(device).eval()
+        self.name = name or model.kind
+        self.steps, self.window, self.overlap = steps, window, overlap
+        self.device = torch.device(device)
+        enc = model.audio_encoder
+        spf = samples_per_frame(enc.sample_rate, enc.fps)
+        if abs(spf - round(spf)) > 1e-9:
+            raise ValueError(f"{enc.sample_rate} Hz is not a whole number of samples per frame at {enc.fps} fps")
+        self.samples_per_frame = int(round(spf))
+
+    def _run(self, audio: np.ndarray, frames: int, generator: torch.Generator) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(audio, dtype=np.float32))[None].to(self.device)
+        out, mask = self.model.generate(x, num_frames=frames, steps=self.steps, generator=generator)
+        if int(mask.sum()) != frames:
+            raise RuntimeError(f"{self.name}: the audio front end gave {int(mask.sum())} frames, expected {frames}")
+        return out[0].float().cpu().numpy()
+
+    def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0) -> np.ndarray:
+        audio = np.asarray(audio, dtype=np.float32)
+        if audio.ndim != 1:
+            raise ValueError(f"{self.name}: expected mono audio [samples] at 16 kHz, got shape {audio.shape}")
+        if frames < 1:
+            raise ValueError(f"{self.name}: nothing to animate ({frames} frames)")
+        need = frames * self.samples_per_frame  # the corpus's audio may end up to a frame early
+        audio = np.pad(audio, (0, max(0, need - audio.shape[0])))[:need]
+        device = self.device if self.device.type == "cuda" else "cpu"
+        generator = torch.Generator(device=device).manual_seed(int(seed))
+        if self.window is None:
+            return self._run(audio, frames, generator)
+        windows = plan_windows(frames, self.window, self.overlap)
+        spf = self.samples_per_frame
+        outputs = [self._run(audio[w.start * spf:w.stop * spf], w.length, generator) for w in windows]
+        result = join_windows(windows, outputs, frames)
+        assert result.shape == (frames, len(MODEL_51))
+        return result
 
 
 # Metrics printed in the main table, with the paper's scaling.

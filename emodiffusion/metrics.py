@@ -12,6 +12,8 @@ from typing import Sequence
 import numpy as np
 
 from emodiffusion.blendshapes import BROW_NAMES, DEFAULT_REGIONS, MODEL_51, FaceRegions, channel_index
+from emodiffusion.pipeline import speech_envelope  # the pipeline's silence envelope, scored here too
+from emodiffusion.timing import FPS, SAMPLE_RATE
 
 Array = np.ndarray
 BROWS = [channel_index(n) for n in BROW_NAMES]
@@ -68,7 +70,7 @@ def fdd(preds, gts, channels: Sequence[int] = DEFAULT_REGIONS.upper) -> dict:
     return {"abs": float(np.abs(d).mean()), "signed": float(d.mean())}
 
 
-def jitter(seqs: Sequence[Array], fps: float = 25.0) -> float:
+def jitter(seqs: Sequence[Array], fps: float = FPS) -> float:
     """Mean absolute acceleration (per second squared), averaged over channels, frames, sequences."""
     vals = []
     for s in seqs:
@@ -84,20 +86,6 @@ def jitter(seqs: Sequence[Array], fps: float = 25.0) -> float:
 # ------------------------------------------------------------------------------------------
 # Lip sync without ground truth
 # ------------------------------------------------------------------------------------------
-
-def speech_envelope(audio: Array, sample_rate: int = 16000, fps: float = 25.0, frames: int | None = None) -> Array:
-    """RMS loudness per animation frame: the window of frame k is centred on k / fps."""
-    audio = np.asarray(audio, np.float64)
-    hop = sample_rate / fps
-    n = frames if frames is not None else int(round(len(audio) / hop))
-    half = int(round(hop))  # a window of two hops, centred on the frame time
-    out = np.zeros(n)
-    for k in range(n):
-        c = int(round(k * hop))
-        w = audio[max(0, c - half):c + half]
-        out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
-    return out
-
 
 def silent_frames(envelope: Array, threshold_db: float = -35.0) -> Array:
     """Frames quieter than ``threshold_db`` below the clip's loudest frame."""
@@ -120,7 +108,7 @@ def lag_correlation(a: Array, b: Array, lag: int) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-def lip_sync(seq: Array, audio: Array, sample_rate: int = 16000, fps: float = 25.0,
+def lip_sync(seq: Array, audio: Array, sample_rate: int = SAMPLE_RATE, fps: float = FPS,
              max_lag: int = 10, closed_below: float = 0.1) -> dict:
     """Lip-sync measures of one generated sequence against its speech, with no ground truth.
 
@@ -195,7 +183,7 @@ def mean_interval(values: Sequence[float], confidence: float = 0.95) -> dict:
     return {"mean": float(v.mean()), "ci95": float(half), "n": int(v.size)}
 
 
-def evaluate_sequences(preds, gts, regions: FaceRegions = DEFAULT_REGIONS, fps: float = 25.0) -> dict:
+def evaluate_sequences(preds, gts, regions: FaceRegions = DEFAULT_REGIONS, fps: float = FPS) -> dict:
     """The main table's metrics for one set of predictions (one seed)."""
     preds, gts = list(preds), list(gts)
     f = fdd(preds, gts, regions.upper)

@@ -1,10 +1,19 @@
 """Speech in, blendshapes out: the inference pipeline behind ``emodiffusion animate``.
 
-    audio file / array --(audio.loading: any rate, mono or stereo -> 16 kHz mono)
-      -> windows of the training length (windowing.plan_windows)
+    audio file / array --(audio.loading: any rate, mono or stereo -> the model's rate, mono)
+      -> windows of the training length (``plan_windows``)
       -> EmoDiffusion.generate per window, all windows in one batch (models/emodiffusion.py)
-      -> windows joined by a crossfade; mouth brought to rest in silence (windowing)
+      -> windows joined by a crossfade (``join_windows``); mouth brought to rest in silence
+         (``silence_gate``)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
+
+Frames are on the model's own grid (``model.audio.fps``, 25 for the shipped one). Windows: the
+model is trained on windows of ``window`` frames; longer audio is cut into windows that overlap
+by ``overlap`` frames, the last aligned to the end so no window is shorter than the others. In
+each overlap the earlier window fades out and the later fades in with weights
+w(i) = (1 - cos(pi (i + 1) / (overlap + 1))) / 2, so the change across a join frame is bounded
+by the larger of the two windows' own frame-to-frame changes plus |a - b| * max_i (w(i+1) - w(i)),
+which for a 25-frame overlap is at most 6.3 % of the difference between the two windows there.
 
 A pipeline folder holds ``emodiffusion.safetensors`` + ``emodiffusion.json`` (the model) and
 ``pipeline.json`` (the inference settings below); ``from_pretrained`` / ``save_pretrained`` round
@@ -21,32 +30,134 @@ import numpy as np
 import torch
 
 from emodiffusion import fileio
-from emodiffusion.animation import Animation
-from emodiffusion.audio.loading import SAMPLE_RATE, AudioError, check_samples, load_audio, resample, to_mono
-from emodiffusion.blendshapes import MODEL_51
+from emodiffusion.animation import Animation, resample_linear
+from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
-from emodiffusion.export.files import resample_linear
-from emodiffusion.windowing import join_windows, plan_windows, silence_gate
+from emodiffusion.timing import WINDOW_FRAMES, default_overlap, samples_per_frame
 
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "default"
 PIPELINE_JSON = "pipeline.json"
 MODEL_STEM = "emodiffusion"
-MODEL_FPS = 25.0
 DEFAULT_MAX_DURATION = 600.0  # seconds; longer audio needs an explicit --max-duration
 
 
+# -- windows ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Window:
+    start: int
+    stop: int
+
+    @property
+    def length(self) -> int:
+        return self.stop - self.start
+
+
+def plan_windows(frames: int, window: int, overlap: int) -> list[Window]:
+    """Windows covering [0, frames): equal length ``window`` (one shorter window if frames < window)."""
+    if frames <= 0:
+        raise ValueError(f"nothing to animate: {frames} frames")
+    if window <= 0 or not 0 <= overlap < window:
+        raise ValueError(f"need window > 0 and 0 <= overlap < window, got window={window}, overlap={overlap}")
+    if frames <= window:
+        return [Window(0, frames)]
+    hop = window - overlap
+    starts = list(range(0, frames - window, hop)) + [frames - window]
+    return [Window(s, s + window) for s in starts]
+
+
+def crossfade_weights(n: int) -> np.ndarray:
+    """Weights of the LATER window over an overlap of n frames (strictly between 0 and 1)."""
+    i = np.arange(n, dtype=np.float64)
+    return (1.0 - np.cos(np.pi * (i + 1) / (n + 1))) / 2.0
+
+
+def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) -> np.ndarray:
+    """Stitch per-window outputs [length, C] into one [frames, C] sequence."""
+    if len(windows) != len(outputs):
+        raise ValueError(f"{len(windows)} windows but {len(outputs)} outputs")
+    channels = outputs[0].shape[1]
+    out = np.zeros((frames, channels), dtype=np.float64)
+    covered = 0  # frames [0, covered) hold final values from earlier windows
+    for w, y in zip(windows, outputs):
+        if y.shape != (w.length, channels):
+            raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, channels)}")
+        n_overlap = max(0, covered - w.start)
+        if n_overlap:
+            wt = crossfade_weights(n_overlap)[:, None]
+            out[w.start:covered] = (1 - wt) * out[w.start:covered] + wt * y[:n_overlap]
+        out[covered:w.stop] = y[n_overlap:]
+        covered = w.stop
+    return out.astype(np.float32)
+
+
+# -- silence --------------------------------------------------------------------------------------
+def speech_envelope(audio: np.ndarray, sample_rate: int, fps: float, frames: int | None = None) -> np.ndarray:
+    """RMS loudness per animation frame: the window of frame k is centred on k / fps."""
+    audio = np.asarray(audio, np.float64)
+    hop = samples_per_frame(sample_rate, fps)
+    n = frames if frames is not None else int(round(len(audio) / hop))
+    half = int(round(hop))  # a window of two hops, centred on the frame time
+    out = np.zeros(n)
+    for k in range(n):
+        c = int(round(k * hop))
+        w = audio[max(0, c - half):c + half]
+        out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
+    return out
+
+
+def silence_gate(frames: np.ndarray, envelope: np.ndarray, mouth: list[int], *,
+                 floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2) -> np.ndarray:
+    """Bring the mouth to rest where the audio is silent.
+
+    A frame is silent when its RMS is below ``floor_db`` dBFS and ``relative_db`` below the clip's
+    loudest frame. Mouth channels move to 0 there, with a ``ramp``-frame linear fade on each side
+    so the jaw closes and opens without a jump. The upper face is left alone: people blink and
+    frown in silence too.
+    """
+    env = np.asarray(envelope, np.float64)
+    if env.shape[0] != frames.shape[0]:
+        raise ValueError(f"envelope has {env.shape[0]} frames, animation {frames.shape[0]}")
+    db = 20 * np.log10(np.maximum(env, 1e-10))
+    peak = db.max(initial=-200.0)
+    silent = (db < floor_db) & (db < peak + relative_db) if peak > floor_db else db < floor_db
+    keep = (~silent).astype(np.float64)
+    if ramp > 0 and silent.any():
+        # distance (in frames) to the nearest non-silent frame, capped: a soft gain 0..1
+        idx = np.flatnonzero(keep > 0)
+        dist = _nearest(np.arange(len(keep)), idx).astype(np.float64) if idx.size else np.full(len(keep), ramp + 1.0)
+        gain = np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
+    else:
+        gain = keep
+    out = np.array(frames, dtype=np.float32, copy=True)
+    out[:, mouth] *= gain[:, None].astype(np.float32)
+    return out
+
+
+def _nearest(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Distance from each position to the nearest index in sorted ``idx``."""
+    j = np.searchsorted(idx, pos)
+    left = idx[np.clip(j - 1, 0, len(idx) - 1)]
+    right = idx[np.clip(j, 0, len(idx) - 1)]
+    return np.minimum(np.abs(pos - left), np.abs(right - pos))
+
+
+# -- the pipeline -----------------------------------------------------------------------------------
 @dataclass
 class PipelineSettings:
-    window_frames: int = 100        # the training crop length
-    overlap_frames: int = 25        # 1 s of crossfade between windows
-    steps: int = 50                 # DDIM steps
-    temperature: float = 1.0        # scale of DDIM's starting noise (0: one central animation)
-    average: int = 1                # > 1: the frame-wise mean of this many samples (the central animation)
+    window_frames: int = WINDOW_FRAMES  # the training crop length
+    overlap_frames: int | None = None   # crossfade between windows; None: timing.default_overlap(window)
+    steps: int = 50                     # DDIM steps
+    temperature: float = 1.0            # scale of DDIM's starting noise (0: one central animation)
+    average: int = 1                    # > 1: the frame-wise mean of this many samples (the central animation)
     silence_gate: bool = True
     silence_floor_db: float = -50.0
-    batch_windows: int = 16         # windows generated together
+    batch_windows: int = 16             # windows generated together
     trained_on: dict = field(default_factory=dict)   # corpus, command, date: for the record
+
+    def __post_init__(self):
+        if self.overlap_frames is None:
+            self.overlap_frames = default_overlap(self.window_frames)
 
     @classmethod
     def from_json(cls, d: dict, where: str) -> "PipelineSettings":
@@ -67,6 +178,15 @@ class EmoDiffusionPipeline:
         self.settings = settings or PipelineSettings()
         self.device = torch.device(device)
 
+    @property
+    def fps(self) -> float:
+        """The model's frame rate: the rate it animates at and the default output rate."""
+        return float(self.model.cfg.audio.fps)
+
+    @property
+    def sample_rate(self) -> int:
+        return int(self.model.cfg.audio.sample_rate)
+
     # ---------------------------------------------------------------- files
     @classmethod
     def from_pretrained(cls, folder: str | Path, *, device: str | torch.device = "cpu") -> "EmoDiffusionPipeline":
@@ -85,11 +205,19 @@ class EmoDiffusionPipeline:
         return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device)
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, *, window_frames: int = 100, **settings) -> "EmoDiffusionPipeline":
-        """The model a finished ``emodiffusion train`` run wrote (``<out_dir>/emodiffusion``)."""
+    def from_run(cls, run_dir: str | Path, *, window_frames: int | None = None, **settings) -> "EmoDiffusionPipeline":
+        """The model a finished ``emodiffusion train`` run wrote (``<out_dir>/emodiffusion``), animated
+        in windows of its training length (saved with the model; ``window_frames`` for older runs)."""
+        from emodiffusion.checkpoint import read_sidecar
         from emodiffusion.models.emodiffusion import load_emodiffusion
 
         stem = Path(run_dir) / MODEL_STEM
+        saved = read_sidecar(stem, kind="emodiffusion").get("extra", {}).get("window_frames")
+        if window_frames is None:
+            if saved is None:
+                raise ValueError(f"{stem}.json: the model was saved before its training window was; "
+                                 "pass window_frames (the run's data.max_frames)")
+            window_frames = int(saved)
         return cls(load_emodiffusion(stem), PipelineSettings(window_frames=window_frames, **settings))
 
     def save_pretrained(self, folder: str | Path, *, overwrite: bool = False) -> Path:
@@ -98,57 +226,61 @@ class EmoDiffusionPipeline:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         save_module(folder / MODEL_STEM, self.model, kind="emodiffusion", config=self.model.cfg.to_json(),
-                    overwrite=overwrite)
+                    extra={"window_frames": self.settings.window_frames}, overwrite=overwrite)
         fileio.write_json(folder / PIPELINE_JSON, asdict(self.settings), overwrite=overwrite)
         return folder
 
     # ---------------------------------------------------------------- inference
     def load(self, source, sample_rate: int | None = None, *, max_duration: float | None = DEFAULT_MAX_DURATION) -> np.ndarray:
-        """A path or an array ([S] or [S, channels] at ``sample_rate``) -> 16 kHz mono float32."""
+        """A path or an array ([S] or [S, channels] at ``sample_rate``) -> mono float32 at the model's rate."""
         if isinstance(source, (str, Path)):
-            return load_audio(source, SAMPLE_RATE, max_duration=max_duration)
+            return load_audio(source, self.sample_rate, max_duration=max_duration)
         if sample_rate is None:
             raise AudioError("an audio array needs its sample_rate")
         mono = to_mono(np.asarray(source, dtype=np.float32))
         check_samples(mono, where="audio array", max_duration=max_duration, sr=sample_rate)
-        return resample(mono, sample_rate, SAMPLE_RATE)
+        return resample(mono, sample_rate, self.sample_rate)
+
+    def _emotion(self, emotion: str | None, intensity: float | None) -> tuple[int, float] | None:
+        if emotion is None and intensity is None:
+            return None
+        if not self.model.cfg.denoiser.emotion_conditioning:
+            raise ValueError("this checkpoint was trained without emotion conditioning: "
+                             "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
+        if emotion is None:
+            raise ValueError("--intensity needs --emotion")
+        level = 1.0 if intensity is None else float(intensity)
+        if not 0.0 <= level <= 1.0:
+            raise ValueError(f"intensity must be in 0..1, got {intensity}")
+        return EMOTIONS.index(normalize_emotion(emotion)), level
 
     @torch.no_grad()
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
-                 fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
+                 fps: float | None = None, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
                  average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
+        """An Animation at ``fps`` (default: the model's frame rate)."""
         audio = self.load(source, sample_rate, max_duration=max_duration)
-        hop = int(SAMPLE_RATE / MODEL_FPS)
-        frames = max(1, int(round(len(audio) / hop)))
-        s = self.settings
+        sr, model_fps, s = self.sample_rate, self.fps, self.settings
+        spf = samples_per_frame(sr, model_fps)
+        frames = max(1, int(round(len(audio) / spf)))
+        at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
-        padded = np.pad(audio, (0, max(0, frames * hop - len(audio))))
-        emo_t = inten_t = None
-        if emotion is not None or intensity is not None:
-            if not self.model.cfg.denoiser.emotion_conditioning:
-                raise ValueError("this checkpoint was trained without emotion conditioning: "
-                                 "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
-            if emotion is None:
-                raise ValueError("--intensity needs --emotion")
-            name = normalize_emotion(emotion)
-            level = 1.0 if intensity is None else float(intensity)
-            if not 0.0 <= level <= 1.0:
-                raise ValueError(f"intensity must be in 0..1, got {intensity}")
-            emo_t, inten_t = EMOTIONS.index(name), level
+        padded = np.pad(audio, (0, max(0, at(frames) - len(audio))))
+        condition = self._emotion(emotion, intensity)
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):
             chunk = windows[b:b + s.batch_windows]
             L = max(w.length for w in chunk)
-            batch = torch.zeros(len(chunk), L * hop)
-            lengths = torch.tensor([w.length * hop for w in chunk])
+            lengths = torch.tensor([at(w.stop) - at(w.start) for w in chunk])
+            batch = torch.zeros(len(chunk), int(lengths.max()))
             for i, w in enumerate(chunk):
-                batch[i, : w.length * hop] = torch.from_numpy(padded[w.start * hop:w.stop * hop])
+                batch[i, : lengths[i]] = torch.from_numpy(padded[at(w.start):at(w.stop)])
             kw = {}
-            if emo_t is not None:
-                kw = {"emotion": torch.full((len(chunk),), emo_t, dtype=torch.long),
-                      "intensity": torch.full((len(chunk),), inten_t)}
+            if condition is not None:
+                kw = {"emotion": torch.full((len(chunk),), condition[0], dtype=torch.long),
+                      "intensity": torch.full((len(chunk),), condition[1])}
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
                                        steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
                                        temperature=s.temperature if temperature is None else temperature,
@@ -157,17 +289,16 @@ class EmoDiffusionPipeline:
             outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
         values = join_windows(windows, outputs, frames)
         if s.silence_gate:
-            from emodiffusion.metrics import speech_envelope
-
-            env = speech_envelope(audio, SAMPLE_RATE, MODEL_FPS, frames=frames)
+            env = speech_envelope(audio, sr, model_fps, frames=frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
         # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
         # is kept on the result (and printed by the CLI) so nothing is hidden.
         clamped = int(np.count_nonzero((values < 0.0) | (values > 1.0)))
         values = np.clip(values, 0.0, 1.0)
-        if fps != MODEL_FPS:
-            values = resample_linear(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
-        return Animation(values.astype(np.float32), float(fps), clamped=clamped)
+        fps = model_fps if fps is None else float(fps)
+        if fps != model_fps:
+            values = resample_linear(values, model_fps, fps, max(1, int(round(len(audio) / sr * fps))))
+        return Animation(values.astype(np.float32), fps, clamped=clamped)
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"
@@ -175,8 +306,8 @@ class EmoDiffusionPipeline:
     def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0,
                 steps: int | None = None, temperature: float | None = None, average: int | None = None,
                 emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
-        """[frames, 51] for 16 kHz ``audio``: the last frame held (or frames cut) to match."""
-        y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature, average=average,
+        """[frames, 51] for ``audio`` at the model's rate: the last frame held (or frames cut) to match."""
+        y = self(audio, self.sample_rate, seed=seed, steps=steps, temperature=temperature, average=average,
                  emotion=emotion, intensity=intensity).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])

@@ -1,20 +1,63 @@
-"""DDPM noise schedule, the training targets and loss, and a DDIM sampler, for latents z.
+"""Noise schedules and the DDIM / DDPM sampler: pure tensor maths, no network.
 
 Closed forms used throughout (abar_t = prod_{s<=t} (1 - beta_s)):
-    q(z_t | z_0) = N(sqrt(abar_t) z_0, (1 - abar_t) I)
-    z_0 estimate  = (z_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)
+    q(x_t | x_0) = N(sqrt(abar_t) x_0, (1 - abar_t) I)
+    x_0 estimate  = (x_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)
+    DDIM step     x_prev = sqrt(abar_prev) x_0 + sqrt(1 - abar_prev - sigma^2) eps + sigma noise,
+                  sigma = eta sqrt((1 - abar_prev) / (1 - abar_t) (1 - abar_t / abar_prev))
 Steps are 0-based: t = 0 is the least noisy, t = train_steps - 1 the most.
+
+``NoiseSchedule`` is the training side of EmoDiffusion's latent diffusion (q_sample, targets,
+conversions between noise and x_0). ``DDIMScheduler`` is the one sampler of the project: EmoDiffusion
+and the raw-space baselines (MDM, FaceDiffuser) all step with it, each with its own timestep
+spacing (``TIMESTEP_SPACINGS``), as diffusers' ``timestep_spacing`` option does.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Callable
 
 import torch
 
-from emodiffusion.models.config import DiffusionConfig
+from emodiffusion.jsonconfig import JsonMixin, check
 
-EpsFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (z_t [B, ...], t [B]) -> eps
+ModelFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (x_t [B, ...], t [B]) -> eps or x_0
+
+#: How a sampler picks ``steps`` of the ``train_steps`` (descending).
+#: strided   every (T // steps)-th step, ending at T - 1 (EmoDiffusion)
+#: linspace  round(linspace(0, T - 1, steps)) (MDM, FaceDiffuser; diffusers' "linspace")
+#: leading / trailing   as diffusers' options of the same names
+TIMESTEP_SPACINGS = ("strided", "linspace", "leading", "trailing")
+
+
+@dataclass
+class DiffusionConfig(JsonMixin):
+    """DDPM training schedule and DDIM sampling (the paper: 1000 steps, betas 8.5e-4 .. 0.012, 50 at test)."""
+
+    train_steps: int = 1000
+    beta_start: float = 8.5e-4
+    beta_end: float = 0.012
+    schedule: str = "scaled_linear"   # "linear" (the paper's text) or "scaled_linear" (MLD / diffusers)
+    sample_steps: int = 50
+    eta: float = 0.0
+    guidance_scale: float = 1.0       # classifier-free guidance on the emotion condition (1 = off)
+    clip_z0: float = 0.0              # DDIM: clamp z_0 estimates to [-c, c] (normalised latents); 0 = off
+    # What the denoiser outputs: "epsilon" (the paper, MLD) or "sample" (z_0 itself, MDM's choice).
+    # L_lat is the MSE of that output against its target. See docs/model.md for why it matters.
+    prediction: str = "epsilon"
+
+    def validate(self, where: str = "diffusion") -> None:
+        check(self.prediction in ("epsilon", "sample"), f"{where}.prediction",
+              f"must be 'epsilon' or 'sample', got {self.prediction!r}")
+        check(self.schedule in ("linear", "scaled_linear"), f"{where}.schedule", f"must be 'linear' or 'scaled_linear', got {self.schedule!r}")
+        check(isinstance(self.train_steps, int) and self.train_steps >= 2, f"{where}.train_steps", "must be an int >= 2")
+        check(0 < self.beta_start < self.beta_end < 1, where, "need 0 < beta_start < beta_end < 1")
+        check(isinstance(self.sample_steps, int) and 1 <= self.sample_steps <= self.train_steps, f"{where}.sample_steps",
+              f"must be an int in [1, train_steps={self.train_steps}]")
+        check(self.eta >= 0, f"{where}.eta", "must be >= 0")
+        check(self.clip_z0 >= 0, f"{where}.clip_z0", "must be >= 0 (0 = off)")
 
 
 def make_betas(cfg: DiffusionConfig) -> torch.Tensor:
@@ -22,6 +65,106 @@ def make_betas(cfg: DiffusionConfig) -> torch.Tensor:
     if cfg.schedule == "linear":
         return torch.linspace(cfg.beta_start, cfg.beta_end, cfg.train_steps, dtype=torch.float64)
     return torch.linspace(cfg.beta_start ** 0.5, cfg.beta_end ** 0.5, cfg.train_steps, dtype=torch.float64) ** 2
+
+
+def cosine_alphas_cumprod(steps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
+    """abar_t = f(t + 1) / f(0), f(u) = cos(((u / T) + s) / (1 + s) * pi / 2)^2, betas capped at max_beta
+    (Nichol & Dhariwal 2021; MDM and FaceDiffuser)."""
+    u = torch.arange(steps + 1, dtype=torch.float64)
+    f = torch.cos(((u / steps) + s) / (1 + s) * math.pi / 2) ** 2
+    betas = (1 - f[1:] / f[:-1]).clamp(max=max_beta)
+    return torch.cumprod(1 - betas, dim=0)
+
+
+def timestep_schedule(train_steps: int, steps, spacing: str) -> list[int]:
+    """The descending steps a sampler visits (see ``TIMESTEP_SPACINGS``)."""
+    T = train_steps
+    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= T:
+        raise ValueError(f"sampling steps must be an int in [1, {T}], got {steps!r}")
+    if spacing == "strided":
+        ratio = T // steps
+        offset = T - 1 - (steps - 1) * ratio  # start at the noisiest step
+        return [offset + i * ratio for i in range(steps)][::-1]
+    if spacing == "linspace":
+        return sorted({int(round(x)) for x in torch.linspace(0, T - 1, steps).tolist()}, reverse=True)
+    if spacing == "leading":
+        return [i * (T // steps) for i in range(steps)][::-1]
+    if spacing == "trailing":
+        return [int(round(T - i * T / steps)) - 1 for i in range(steps)]
+    raise ValueError(f"timestep spacing must be one of {', '.join(TIMESTEP_SPACINGS)}, got {spacing!r}")
+
+
+class DDIMScheduler:
+    """One reverse step at a time over a table of abar_t (float64 on the CPU).
+
+    ``prediction_type``: what the model outputs, "epsilon" (the noise) or "sample" (x_0).
+    ``sampler``: "ddim" (eta = 0 deterministic given the starting noise, eta = 1 DDPM's variance)
+    or "ddpm" (the respaced ancestral posterior q(x_prev | x_t, x_0), as MDM samples).
+    ``clip_sample`` (0 = off) clamps each x_0 estimate to [-c, c] and re-derives the noise from it.
+    The last step returns the x_0 estimate (abar_prev = 1). All randomness comes from ``generator``.
+    """
+
+    def __init__(self, alphas_cumprod: torch.Tensor, *, timestep_spacing: str = "strided",
+                 prediction_type: str = "epsilon", sampler: str = "ddim", eta: float = 0.0, clip_sample: float = 0.0):
+        if timestep_spacing not in TIMESTEP_SPACINGS:
+            raise ValueError(f"timestep_spacing must be one of {', '.join(TIMESTEP_SPACINGS)}, got {timestep_spacing!r}")
+        if prediction_type not in ("epsilon", "sample"):
+            raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got {prediction_type!r}")
+        if sampler not in ("ddim", "ddpm"):
+            raise ValueError(f"sampler must be 'ddim' or 'ddpm', got {sampler!r}")
+        if eta < 0:
+            raise ValueError(f"eta must be >= 0, got {eta}")
+        self.alphas_cumprod = alphas_cumprod
+        self.timestep_spacing, self.prediction_type = timestep_spacing, prediction_type
+        self.sampler, self.eta, self.clip_sample = sampler, eta, clip_sample
+
+    @property
+    def num_train_steps(self) -> int:
+        return len(self.alphas_cumprod)
+
+    def timesteps(self, steps: int) -> list[int]:
+        return timestep_schedule(self.num_train_steps, steps, self.timestep_spacing)
+
+    def step(self, output: torch.Tensor, t: int, prev_t: int | None, x: torch.Tensor,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """x_t -> x_prev given the model's ``output`` at step ``t``; ``prev_t`` None = the last step."""
+        a_t = float(self.alphas_cumprod[t])
+        if self.prediction_type == "epsilon":
+            eps = output
+            x0 = (x - (1 - a_t) ** 0.5 * eps) / a_t ** 0.5
+        else:
+            x0, eps = output, None
+        if self.clip_sample:  # keep the x_0 estimate in the range the data occupies
+            x0, eps = x0.clamp(-self.clip_sample, self.clip_sample), None
+        if prev_t is None:
+            return x0
+        a_prev = float(self.alphas_cumprod[prev_t])
+        if self.sampler == "ddpm":
+            beta = 1 - a_t / a_prev  # the respaced step's beta
+            c0 = a_prev ** 0.5 * beta / (1 - a_t)
+            ct = (1 - beta) ** 0.5 * (1 - a_prev) / (1 - a_t)
+            sigma = (beta * (1 - a_prev) / (1 - a_t)) ** 0.5
+            x = c0 * x0 + ct * x
+        else:
+            if eps is None:
+                eps = (x - a_t ** 0.5 * x0) / (1 - a_t) ** 0.5
+            sigma = self.eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
+            direction = max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
+            x = a_prev ** 0.5 * x0 + direction
+        if sigma > 0:
+            x = x + sigma * torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+        return x
+
+    @torch.no_grad()
+    def sample(self, model_fn: ModelFn, shape: tuple[int, ...], *, steps: int, generator=None, device=None,
+               dtype=torch.float32, x_T: torch.Tensor | None = None) -> torch.Tensor:
+        """The whole reverse process from N(0, I) (or ``x_T``) to x_0."""
+        x = x_T if x_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+        ts = self.timesteps(steps)
+        for i, t in enumerate(ts):
+            output = model_fn(x, torch.full((x.shape[0],), t, device=x.device, dtype=torch.long))
+            x = self.step(output, t, ts[i + 1] if i + 1 < len(ts) else None, x, generator)
+        return x
 
 
 class NoiseSchedule:
@@ -73,9 +216,13 @@ class NoiseSchedule:
         """The denoiser's noise estimate from its output (what DDIM steps with)."""
         return self.eps_from_z0(z_t, t, out) if self.cfg.prediction == "sample" else out
 
-    def lat_loss(self, out: torch.Tensor, noise: torch.Tensor, z0: torch.Tensor | None) -> torch.Tensor:
-        """L_lat: the MSE of the denoiser's output against what it predicts (noise, or z_0, which "sample" needs)."""
-        return epsilon_loss(out, z0 if self.cfg.prediction == "sample" else noise)
+    def target(self, noise: torch.Tensor, z0: torch.Tensor | None) -> torch.Tensor:
+        """What the denoiser's output is trained towards: the noise, or z_0 for "sample"."""
+        if self.cfg.prediction == "sample":
+            if z0 is None:
+                raise ValueError("the target of a z_0-predicting denoiser is the true z0; pass it")
+            return z0
+        return noise
 
     def training_targets(self, z0: torch.Tensor, *, generator: torch.Generator | None = None):
         """(t, noise, z_t) for one training step: t uniform over all steps, noise ~ N(0, I)."""
@@ -84,54 +231,24 @@ class NoiseSchedule:
         return t, noise, self.q_sample(z0, t, noise)
 
     def ddim_timesteps(self, steps: int | None = None) -> list[int]:
-        """The descending steps a DDIM run visits: evenly spaced ("leading"), from T - 1 - offset."""
-        steps = steps or self.cfg.sample_steps
-        if not 1 <= steps <= self.num_steps:
-            raise ValueError(f"DDIM steps must be in [1, {self.num_steps}], got {steps}")
-        ratio = self.num_steps // steps
-        offset = self.num_steps - 1 - (steps - 1) * ratio  # start at the noisiest step
-        return [offset + i * ratio for i in range(steps)][::-1]
+        """The descending steps a DDIM run visits ("strided": every T // steps-th, ending at T - 1)."""
+        return timestep_schedule(self.num_steps, steps or self.cfg.sample_steps, "strided")
+
+    def scheduler(self, *, eta: float | None = None, clip_z0: float | None = None) -> DDIMScheduler:
+        """The DDIM sampler over this schedule, for a noise-predicting ``eps_fn``."""
+        return DDIMScheduler(self.alphas_cumprod, timestep_spacing="strided", prediction_type="epsilon",
+                             eta=self.cfg.eta if eta is None else eta,
+                             clip_sample=self.cfg.clip_z0 if clip_z0 is None else clip_z0)
 
     @torch.no_grad()
-    def ddim_sample(self, eps_fn: EpsFn, shape: tuple[int, ...], *, steps: int | None = None,
+    def ddim_sample(self, eps_fn: ModelFn, shape: tuple[int, ...], *, steps: int | None = None,
                     eta: float | None = None, generator: torch.Generator | None = None,
                     device=None, dtype=torch.float32, z_T: torch.Tensor | None = None,
                     clip_z0: float | None = None) -> torch.Tensor:
-        """Run DDIM from pure noise (or ``z_T``) to z_0.
-
-        ``eps_fn(z_t, t)`` predicts the noise; eta = 0 is deterministic given the starting noise,
-        eta = 1 matches DDPM's variance. ``clip_z0`` (0 / None = off) clamps each z_0 estimate to
-        [-c, c] and re-derives the noise from it. All randomness comes from ``generator``.
-        """
-        eta = self.cfg.eta if eta is None else eta
-        clip_z0 = self.cfg.clip_z0 if clip_z0 is None else clip_z0
-        if eta < 0:
-            raise ValueError(f"eta must be >= 0, got {eta}")
-        z = z_T if z_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
-        ts = self.ddim_timesteps(steps)
-        abar = self.alphas_cumprod
-        for i, t in enumerate(ts):
-            t_batch = torch.full((z.shape[0],), t, device=z.device, dtype=torch.long)
-            eps = eps_fn(z, t_batch)
-            a_t = float(abar[t])
-            a_prev = float(abar[ts[i + 1]]) if i + 1 < len(ts) else 1.0
-            z0_hat = (z - (1 - a_t) ** 0.5 * eps) / a_t ** 0.5
-            if clip_z0:  # keep the z_0 estimate in the range the (normalised) latents occupy
-                z0_hat = z0_hat.clamp(-clip_z0, clip_z0)
-                eps = (z - a_t ** 0.5 * z0_hat) / (1 - a_t) ** 0.5
-            sigma = eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
-            direction = max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
-            z = a_prev ** 0.5 * z0_hat + direction
-            if sigma > 0:
-                z = z + sigma * torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
-        return z
-
-
-def epsilon_loss(eps_pred: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-    """L_lat: mean squared error between predicted and true noise."""
-    if eps_pred.shape != noise.shape:
-        raise ValueError(f"eps prediction {list(eps_pred.shape)} and noise {list(noise.shape)} differ in shape")
-    return (eps_pred - noise).pow(2).mean()
+        """Run DDIM from pure noise (or ``z_T``) to z_0; ``eps_fn(z_t, t)`` predicts the noise."""
+        return self.scheduler(eta=eta, clip_z0=clip_z0).sample(
+            eps_fn, shape, steps=steps or self.cfg.sample_steps, generator=generator, device=device, dtype=dtype,
+            x_T=z_T)
 
 
 def classifier_free_guidance(eps_cond: torch.Tensor, eps_uncond: torch.Tensor, scale: float) -> torch.Tensor:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from emodiffusion.audio.encoders import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder, prepare_audio
-from emodiffusion.audio.features import LogMel, align_to_frames, mel_filterbank
+from emodiffusion.models.audio_encoder import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder, prepare_audio
+from emodiffusion.models.audio_encoder import LogMel, align_to_frames, mel_filterbank
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig
 
 

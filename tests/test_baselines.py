@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from emodiffusion.checkpoint import CheckpointError
-from emodiffusion.models.baselines.common import RawDiffusion, RawDiffusionConfig, cosine_alphas_cumprod
+from emodiffusion.models.baselines.common import RawDiffusion, RawDiffusionConfig
+from emodiffusion.schedulers import cosine_alphas_cumprod
 from emodiffusion.models.baselines.faceformer import periodic_bias, periodic_bias_row
 from emodiffusion.models.baselines.registry import BASELINES, build_baseline, load_baseline, save_baseline
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig

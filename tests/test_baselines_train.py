@@ -12,8 +12,9 @@ import torch
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.evaluate import evaluate, format_markdown
 from emodiffusion.fileio import OutputExistsError
-from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
-from emodiffusion.models.baselines.train import baseline_config, main, train_baseline
+from emodiffusion.evaluate import BaselinePredictor
+from emodiffusion.models.baselines.registry import load_baseline
+from emodiffusion.train.baselines import baseline_config, main, train_baseline
 from emodiffusion.models.config import ConfigError
 from emodiffusion.train.config import load_run_config
 from tests.helpers import make_tiny_corpus

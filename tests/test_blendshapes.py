@@ -18,15 +18,19 @@ def test_regions_default_split():
     assert "cheekSquintLeft" in r.mouth_names  # the documented default
 
 
-def test_regions_split_merge_roundtrip_numpy_and_torch():
+def test_regions_split_numpy_and_torch_and_the_vae_merges_back():
     torch = pytest.importorskip("torch")
+    from emodiffusion.models.config import DualVAEConfig, TransformerConfig, VAEConfig
+    from emodiffusion.models.vae import DualVAE
+
     x = np.random.default_rng(0).random((3, 7, 51)).astype(np.float32)
     u, m = B.DEFAULT_REGIONS.split(x)
     assert u.shape == (3, 7, 19) and m.shape == (3, 7, 32)
-    np.testing.assert_array_equal(B.DEFAULT_REGIONS.merge(u, m), x)
     t = torch.from_numpy(x)
     tu, tm = B.DEFAULT_REGIONS.split(t)
-    assert torch.equal(B.DEFAULT_REGIONS.merge(tu, tm), t)
+    np.testing.assert_array_equal(tu.numpy(), u)
+    vae = DualVAE(DualVAEConfig(vae=VAEConfig(latent_dim=8, transformer=TransformerConfig(layers=1, heads=2, ff_dim=8))))
+    assert torch.equal(vae.merge(vae.split(t)), t)
 
 
 def test_custom_regions_and_errors():

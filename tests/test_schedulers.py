@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance, epsilon_loss, make_betas
+from emodiffusion.models.losses import epsilon_loss, latent_loss
+from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance, make_betas
 from emodiffusion.models.config import ConfigError, DiffusionConfig
 
 
@@ -144,7 +145,7 @@ def test_sample_prediction_converts_to_noise_and_back():
     assert torch.allclose(eps_s.output_to_z0(z_t, t, noise), z0, atol=1e-3)
     assert torch.equal(z0_s.output_to_z0(z_t, t, z0), z0) and torch.equal(eps_s.output_to_eps(z_t, t, noise), noise)
     # L_lat compares the output with what it predicts
-    assert z0_s.lat_loss(z0, noise, z0) == 0 and eps_s.lat_loss(noise, noise, z0) == 0
-    assert z0_s.lat_loss(noise, noise, z0) > 0
+    assert latent_loss(z0_s, z0, noise, z0) == 0 and latent_loss(eps_s, noise, noise, z0) == 0
+    assert latent_loss(z0_s, noise, noise, z0) > 0
     with pytest.raises(ConfigError, match="prediction"):
         DiffusionConfig(prediction="v").validate()

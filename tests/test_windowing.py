@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from emodiffusion.windowing import Window, crossfade_weights, join_windows, plan_windows, silence_gate
+from emodiffusion.pipeline import Window, crossfade_weights, join_windows, plan_windows, silence_gate
 
 
 def test_plan_covers_with_equal_windows():

@@ -14,7 +14,7 @@ import datetime
 from pathlib import Path
 
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.windowing import default_overlap
+from emodiffusion.timing import default_overlap
 
 
 def main(argv=None) -> int:

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import torch
 import torch.nn.functional as F
 
-from emodiffusion.models.config import ConfigError
+from emodiffusion.jsonconfig import ConfigError
+from emodiffusion.timing import SAMPLE_RATE, SAMPLES_PER_FRAME
 
 
 @dataclass
@@ -98,7 +99,7 @@ def stretch(x: torch.Tensor, new_len: int) -> torch.Tensor:
 
 
 def augment_clip(audio: torch.Tensor, blendshapes: torch.Tensor, cfg: AugmentConfig, g: torch.Generator, *,
-                 sample_rate: int = 16000, samples_per_frame: int = 640) -> tuple[torch.Tensor, torch.Tensor]:
+                 sample_rate: int = SAMPLE_RATE, samples_per_frame: int = SAMPLES_PER_FRAME) -> tuple[torch.Tensor, torch.Tensor]:
     """One clip's audio [S] and blendshapes [L, C] -> augmented (audio [S'], blendshapes [L', C]).
 
     Draws happen in a fixed order whatever is enabled, so the generator's stream (and resumed

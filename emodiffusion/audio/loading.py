@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-SAMPLE_RATE = 16000  # what the model, wav2vec2 and the corpus use
+from emodiffusion.timing import SAMPLE_RATE  # noqa: F401 (re-exported: audio is read at this rate by default)
+
 
 
 class AudioError(ValueError):

@@ -13,7 +13,7 @@ def evaluate_command(
     corpus: Path = typer.Option(..., "--corpus", help="corpus folder"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="pipeline folder (default: the shipped one)"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="evaluate a baseline instead: mean-face, or the stem of a "
-                                           "saved baseline model (RUN/baselines/NAME/model, from python -m emodiffusion.models.baselines.train)"),
+                                           "saved baseline model (RUN/baselines/NAME/model, from python -m emodiffusion.train.baselines)"),
     window: int = typer.Option(100, "--window", help="with a saved baseline: the frames per window it was trained on"),
     split: str = typer.Option("test", "--split"),
     seeds: int = typer.Option(3, "--seeds", help="sampling seeds (0..N-1); the table gives mean and 95% interval"),
@@ -43,8 +43,9 @@ def evaluate_command(
         predictor = MeanFaceBaseline.fit(c)
     elif baseline is not None:
         from emodiffusion.checkpoint import CheckpointError
-        from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
-        from emodiffusion.windowing import default_overlap
+        from emodiffusion.evaluate import BaselinePredictor
+        from emodiffusion.models.baselines.registry import load_baseline
+        from emodiffusion.timing import default_overlap
 
         if not Path(baseline + ".json").exists():
             typer.echo(f"error: --baseline {baseline}.json: not found; expected mean-face or the stem of a saved "

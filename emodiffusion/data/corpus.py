@@ -25,13 +25,12 @@ import numpy as np
 from emodiffusion import fileio
 from emodiffusion.blendshapes import MODEL_51, NUM_CHANNELS
 from emodiffusion.emotions import normalize_emotion
+from emodiffusion.timing import FPS, SAMPLE_RATE
 
 FORMAT_NAME = "emodiffusion-corpus"
 FORMAT_VERSION = 1
 MANIFEST = "clips.jsonl"
 METADATA = "corpus.json"
-FPS = 25
-SAMPLE_RATE = 16000
 SPLITS = ("train", "val", "test")
 
 

@@ -17,6 +17,7 @@ from torch.utils.data import Dataset
 from emodiffusion import fileio
 from emodiffusion.data.corpus import Corpus, CorpusError
 from emodiffusion.emotions import EMOTIONS
+from emodiffusion.timing import FPS, SAMPLE_RATE, WINDOW_FRAMES
 
 FeatureFn = Callable[[np.ndarray], np.ndarray]  # 16 kHz mono -> [frames, D] on the animation grid
 
@@ -59,7 +60,7 @@ class ClipDataset(Dataset):
         corpus_dir: str | Path,
         split: str = "train",
         *,
-        max_frames: int | None = 100,
+        max_frames: int | None = WINDOW_FRAMES,
         crop: str = "random",
         seed: int = 0,
         feature_fn: FeatureFn | None = None,
@@ -73,8 +74,8 @@ class ClipDataset(Dataset):
         self.records = self.corpus.split(split)
         if not self.records:
             raise CorpusError(f"{corpus_dir}: split {split!r} has no clips")
-        self.fps = float(self.corpus.meta.get("fps", 25))
-        self.sample_rate = int(self.corpus.meta.get("sample_rate", 16000))
+        self.fps = float(self.corpus.meta.get("fps", FPS))
+        self.sample_rate = int(self.corpus.meta.get("sample_rate", SAMPLE_RATE))
         self.hop = self.sample_rate / self.fps
         if abs(self.hop - round(self.hop)) > 1e-9:
             raise CorpusError(f"{corpus_dir}: sample rate {self.sample_rate} is not a whole number of samples per frame at {self.fps} fps")

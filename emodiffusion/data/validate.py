@@ -13,6 +13,7 @@ from emodiffusion import fileio
 from emodiffusion.blendshapes import MODEL_51, NUM_CHANNELS, VALUE_RANGE, VALUE_TOLERANCE, canonical
 from emodiffusion.data.corpus import MANIFEST, METADATA, ClipRecord, CorpusError, read_metadata
 from emodiffusion.emotions import normalize_emotion
+from emodiffusion.timing import SAMPLE_RATE
 
 
 @dataclass
@@ -68,7 +69,7 @@ def validate_corpus(root: str | Path, *, check_audio_samples: bool = True) -> Va
                 report.add(root / METADATA, "field 'channels' is not the model51 order")
         except ValueError as exc:
             report.add(root / METADATA, f"field 'channels': {exc}")
-    sr_expected = int(meta.get("sample_rate", 16000))
+    sr_expected = int(meta.get("sample_rate", SAMPLE_RATE))
     manifest = root / MANIFEST
     if not manifest.exists():
         report.add(manifest, "missing")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion import fileio
-from emodiffusion.animation import Animation
+from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import (
     APPLE_52, LIVE_LINK_ROTATIONS, MODEL_51, NUM_CHANNELS, VALUE_RANGE, VALUE_TOLERANCE, reorder,
 )
@@ -80,27 +80,6 @@ def validate_animation(values, fps, rotations=None, *, clip: bool = False, where
         if not np.isfinite(rot).all():
             raise ExportError("rotations: NaN/inf values")
     return arr, rot
-
-
-def resample_linear(values: np.ndarray, fps_in: float, fps_out: float, frames_out: int | None = None) -> np.ndarray:
-    """Linear interpolation of [T, C] curves from ``fps_in`` onto the grid t = k / fps_out.
-
-    The new grid starts at 0 and covers the whole clip: when the old last frame falls between
-    two new samples, the last new sample (less than one new frame later) holds the final value,
-    so that the animation never ends before the audio does. ``frames_out`` sets the length
-    instead (the inference pipeline sizes it from the audio); values are held past the ends.
-    """
-    values = np.asarray(values)
-    if fps_in == fps_out and frames_out in (None, len(values)):
-        return values.copy()
-    duration = (len(values) - 1) / fps_in
-    n_out = frames_out if frames_out is not None else int(math.ceil(duration * fps_out - 1e-6)) + 1
-    t_in = np.arange(len(values)) / fps_in
-    t_out = np.arange(n_out) / fps_out
-    out = np.empty((n_out, values.shape[1]), dtype=values.dtype)
-    for c in range(values.shape[1]):
-        out[:, c] = np.interp(t_out, t_in, values[:, c])
-    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion.blendshapes import MODEL_51, canonical, is_blendshape
-from emodiffusion.export.gltf import GlbBuilder, GltfError, read_glb
+from emodiffusion.export.glb import GlbBuilder, GltfError, read_glb
 
 IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp",
                ".ktx2": "image/ktx2"}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from emodiffusion.export.head import (
+from emodiffusion.export.head_shapes import (
     LOWER_LID_EDGE_DEG, LOWER_LID_FAR_DEG, MOUTH_HALF_WIDTH, PART, UPPER_LID_EDGE_DEG,
     UPPER_LID_FAR_DEG, bump2, face_front, lid_point, rotate, smoothstep,
 )

@@ -2,6 +2,19 @@
 
 ``generate`` runs the paper's inference: audio -> tau_theta -> DDIM in each part's latent space
 -> the VAE decoders -> the parts merged into 51 channels.
+
+epsilon_theta, the conditional latent denoiser of one face region (``LatentDenoiser``), is
+defined here too:
+
+    ``concat`` (the paper's choice): one skip transformer encoder over
+        [z tokens (n), timestep token, (emotion token), audio tokens (T)]
+    with the padded audio frames masked out; the noise estimate is read at the z positions.
+    ``cross``: the z and timestep (and emotion) tokens are the queries of a skip transformer decoder
+    that cross-attends to the audio tokens as memory.
+
+    Emotion conditioning is optional (audio-only is the default): a token from the label and the
+    intensity, with a learned "null" token used for unlabelled clips, for condition dropout in
+    training, and for the unconditional branch of classifier-free guidance.
 """
 
 from __future__ import annotations
@@ -9,12 +22,112 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.schedulers import NoiseSchedule
+from emodiffusion.emotions import NUM_EMOTIONS
 from emodiffusion.models.adapter import EmotionAdapter
-from emodiffusion.models.config import ModelConfig
-from emodiffusion.models.denoiser import LatentDenoiser
+from emodiffusion.models.audio_encoder import build_audio_encoder
+from emodiffusion.models.config import DenoiserConfig, ModelConfig
+from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder,
+                                        SkipTransformerEncoder, TimestepEmbedding)
 from emodiffusion.models.vae import DualVAE
+from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance
+
+NULL_EMOTION = -1  # the label of "no emotion given" (the dataset's value for unlabelled clips)
+
+
+class EmotionEmbedding(nn.Module):
+    """(label [B] in -1..8, intensity [B]) -> token [B, 1, d]; label -1 gives the null token."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.labels = nn.Embedding(NUM_EMOTIONS + 1, dim)  # the last row is the null condition
+        self.intensity = nn.Linear(1, dim)
+
+    def forward(self, emotion: torch.Tensor, intensity: torch.Tensor | None) -> torch.Tensor:
+        if int(emotion.min()) < NULL_EMOTION or int(emotion.max()) >= NUM_EMOTIONS:
+            raise ValueError(f"emotion labels must be in -1..{NUM_EMOTIONS - 1}, got {emotion.tolist()}")
+        is_null = emotion == NULL_EMOTION
+        idx = torch.where(is_null, torch.full_like(emotion, NUM_EMOTIONS), emotion)
+        tok = self.labels(idx)
+        if intensity is not None:
+            level = self.intensity(intensity.to(tok.dtype).unsqueeze(-1))
+            tok = tok + level * (~is_null).unsqueeze(-1).to(tok.dtype)
+        return tok.unsqueeze(1)
+
+
+class LatentDenoiser(nn.Module):
+    """Predicts the noise in z_t [B, n, d] given t [B] and audio tokens [B, T, audio_dim]."""
+
+    def __init__(self, latent_tokens: int, latent_dim: int, audio_dim: int, cfg: DenoiserConfig):
+        super().__init__()
+        cfg.validate(latent_dim)
+        self.cfg = cfg
+        self.latent_tokens, self.latent_dim = latent_tokens, latent_dim
+        d = latent_dim
+        self.latent_proj = nn.Linear(d, d)
+        self.audio_proj = nn.Linear(audio_dim, d)
+        self.timestep = TimestepEmbedding(d)
+        self.emotion = EmotionEmbedding(d) if cfg.emotion_conditioning else None
+        self.pos = SinusoidalPositionalEncoding(d)
+        if cfg.fusion == "concat":
+            self.transformer = SkipTransformerEncoder(d, cfg.transformer)
+        else:
+            self.transformer = SkipTransformerDecoder(d, cfg.transformer)
+        self.output_proj = nn.Linear(d, d)
+
+    @property
+    def num_prefix(self) -> int:
+        """Tokens before the audio: z tokens, the timestep, and the emotion token if any."""
+        return self.latent_tokens + 1 + (self.emotion is not None)
+
+    def forward(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor,
+                audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
+                intensity: torch.Tensor | None = None) -> torch.Tensor:
+        B = z_t.shape[0]
+        if z_t.shape[1:] != (self.latent_tokens, self.latent_dim):
+            raise ValueError(f"z_t must be [batch, {self.latent_tokens}, {self.latent_dim}], got {list(z_t.shape)}")
+        if audio.ndim != 3 or audio.shape[0] != B:
+            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.shape)}")
+        if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
+            raise ValueError(f"audio_mask must be {list(audio.shape[:2])}, got {list(audio_mask.shape)}")
+        prefix = [self.latent_proj(z_t), self.timestep(t)]
+        if self.emotion is not None:
+            if emotion is None:
+                emotion = torch.full((B,), NULL_EMOTION, dtype=torch.long, device=z_t.device)
+            prefix.append(self.emotion(emotion, intensity))
+        elif emotion is not None and bool((emotion != NULL_EMOTION).any()):
+            raise ValueError("this denoiser was built without emotion conditioning; pass emotion=None")
+        prefix = torch.cat(prefix, dim=1)
+        audio_tokens = self.audio_proj(audio)
+        if self.cfg.fusion == "concat":
+            seq = self.pos(torch.cat([prefix, audio_tokens], dim=1))
+            mask = None
+            if audio_mask is not None:
+                mask = torch.cat([audio_mask.new_ones(B, prefix.shape[1]), audio_mask], dim=1)
+            h = self.transformer(seq, mask)
+        else:
+            h = self.transformer(self.pos(prefix), self.pos(audio_tokens), None, audio_mask)
+        return self.output_proj(h[:, :self.latent_tokens])
+
+    def drop_conditions(self, emotion: torch.Tensor, *, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Training-time condition dropout for classifier-free guidance: labels -> -1 w.p. cond_drop_prob."""
+        if self.emotion is None or self.cfg.cond_drop_prob <= 0:
+            return emotion
+        drop = torch.rand(emotion.shape, generator=generator, device=emotion.device) < self.cfg.cond_drop_prob
+        return torch.where(drop, torch.full_like(emotion, NULL_EMOTION), emotion)
+
+    def guided(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor, audio_mask: torch.Tensor | None,
+               emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
+               scale: float = 1.0) -> torch.Tensor:
+        """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain)."""
+        if self.emotion is None or emotion is None or scale == 1.0:
+            return self(z_t, t, audio, audio_mask, emotion, intensity)
+        null = torch.full_like(emotion, NULL_EMOTION)
+        both = self(torch.cat([z_t, z_t]), torch.cat([t, t]), torch.cat([audio, audio]),
+                    None if audio_mask is None else torch.cat([audio_mask, audio_mask]),
+                    torch.cat([emotion, null]),
+                    None if intensity is None else torch.cat([intensity, intensity]))
+        eps_cond, eps_uncond = both.chunk(2)
+        return classifier_free_guidance(eps_cond, eps_uncond, scale)
 
 
 class LatentNormalizer(nn.Module):

@@ -18,6 +18,7 @@ from torch import nn
 from emodiffusion.blendshapes import DEFAULT_REGIONS
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.emotions import EMOTIONS, NUM_EMOTIONS
+from emodiffusion.timing import WINDOW_FRAMES
 
 KIND = "emotion-evaluator"
 
@@ -27,7 +28,7 @@ class EvaluatorConfig:
     hidden: int = 64
     kernel: int = 5
     layers: int = 3
-    crop_frames: int = 100
+    crop_frames: int = WINDOW_FRAMES
     epochs: int = 30
     batch_size: int = 32
     lr: float = 2e-3

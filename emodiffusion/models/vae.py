@@ -10,26 +10,12 @@ back to the channels.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from emodiffusion.blendshapes import NUM_CHANNELS, FaceRegions
 from emodiffusion.models.config import DualVAEConfig, VAEConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerDecoder, SkipTransformerEncoder
-
-
-def masked_mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    """Mean of values [B, L, C] over valid frames (mask [B, L], True = valid) and channels."""
-    if mask is None:
-        return values.mean()
-    m = mask.unsqueeze(-1).to(values.dtype)
-    return (values * m).sum() / (m.sum() * values.shape[-1]).clamp_min(1.0)
-
-
-def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
-    """KL(N(mu, sigma^2) || N(0, 1)), summed over the latent and averaged over the batch."""
-    kl = 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar)
-    return kl.flatten(1).sum(dim=1).mean()
+from emodiffusion.models.losses import kl_to_standard_normal, reconstruction_loss
 
 
 class MotionVAE(nn.Module):
@@ -125,12 +111,7 @@ class MotionVAE(nn.Module):
     def reconstruction_loss(self, recon: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """The configured reconstruction loss of motion ``recon`` against ``x`` (both [B, L, C],
         in blendshape units) over valid frames, measured in standardised units."""
-        recon, x = self.standardize(recon), self.standardize(x)
-        if self.cfg.rec_loss == "mse":
-            per = (recon - x).pow(2)
-        else:
-            per = F.smooth_l1_loss(recon, x, reduction="none")
-        return masked_mean(per, mask)
+        return reconstruction_loss(self.standardize(recon), self.standardize(x), mask, self.cfg.rec_loss)
 
     def loss(self, x: torch.Tensor, mask: torch.Tensor | None = None, *,
              generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
@@ -179,9 +160,14 @@ class DualVAE(nn.Module):
             self.parts[name].set_channel_stats(x, mask)
 
     def merge(self, parts: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The inverse of ``split``: {part: [B, L, channels]} -> [B, L, 51]."""
         if self.cfg.mode == "single":
             return parts["full"]
-        return self.regions.merge(parts["upper"], parts["mouth"])
+        upper, mouth = parts["upper"], parts["mouth"]
+        out = upper.new_zeros(upper.shape[:-1] + (NUM_CHANNELS,))
+        out[..., list(self.regions.upper)] = upper
+        out[..., list(self.regions.mouth)] = mouth
+        return out
 
     def encode(self, frames: torch.Tensor, mask: torch.Tensor | None = None, *, sample: bool = False,
                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:

@@ -42,14 +42,15 @@ def _run_stage(stage: str, run: RunConfig, out_dir: Path, stage_dir: Path, last:
 
     info, device = setup_distributed(run.train.device)
     torch.manual_seed(run.train.seed)  # same initial weights on every rank and every run
-    loss_module, trainable, (train_ds, val_ds), prepare, export = build_stage(stage, run, out_dir, device)
+    built = build_stage(stage, run, out_dir, device)
+    train_ds, val_ds = built.datasets
     stage_dir.mkdir(parents=True, exist_ok=True)
-    trainer = Trainer(run=run, stage=stage, stage_cfg=getattr(run.train, stage), loss_module=loss_module,
-                      trainable=trainable, dataset=train_ds, val_dataset=val_ds, stage_dir=stage_dir,
-                      device=device, dist_info=info, prepare_items=prepare)
+    trainer = Trainer(run=run, stage=stage, stage_cfg=getattr(run.train, stage), loss_module=built.loss,
+                      trainable=built.trainable, dataset=train_ds, val_dataset=val_ds, stage_dir=stage_dir,
+                      device=device, dist_info=info, prepare_items=built.prepare)
     finished = trainer.fit(resume=resume and last.exists(), stop_after=stop_after)
     if finished and info.is_main:
-        path = export()
+        path = built.export()
         print(f"{stage}: wrote {path} ({trainer.step} steps)")
     return finished
 

@@ -14,7 +14,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from emodiffusion.audio.augment import AugmentConfig
-from emodiffusion.models.config import ConfigError, ModelConfig, from_dict
+from emodiffusion.jsonconfig import ConfigError, from_dict
+from emodiffusion.models.config import ModelConfig
+from emodiffusion.timing import WINDOW_FRAMES
 
 STAGES = ("vae", "adapter", "denoiser")
 
@@ -24,7 +26,7 @@ class DataConfig:
     corpus: str = ""                 # a corpus folder (emodiffusion.data.corpus)
     train_split: str = "train"
     val_split: str = "val"           # skipped when the corpus has no clip in it
-    max_frames: int = 100            # random crops of at most this many frames (4 s at 25 fps)
+    max_frames: int = WINDOW_FRAMES  # random crops of at most this many frames (saved with the model)
     cache_dir: str | None = None     # frozen audio features (wav2vec2); default <out_dir>/feature-cache
 
 

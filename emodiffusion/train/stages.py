@@ -1,4 +1,5 @@
-"""The three training stages of the paper, each a loss module plus what it trains and exports.
+"""The three training stages of the paper: each a small object holding its loss module, what it
+trains, its datasets and how it exports the result (``build_stage(name, ...)``).
 
     vae       the dual VAE on blendshapes (MSE + KL)                 -> <out>/vae/model
     adapter   F_apt on ground-truth upper-face motion (labelled clips) -> <out>/adapter/model
@@ -21,10 +22,12 @@ from emodiffusion.blendshapes import NUM_CHANNELS, FaceRegions
 from emodiffusion.checkpoint import load_module, save_module
 from emodiffusion.data.corpus import CorpusError
 from emodiffusion.data.dataset import ClipDataset, collate_clips
-from emodiffusion.models.adapter import EmotionAdapter, upper_denoiser_loss
-from emodiffusion.models.layers import freeze
+from emodiffusion.models.adapter import EmotionAdapter
 from emodiffusion.models.emodiffusion import EmoDiffusion
-from emodiffusion.models.vae import DualVAE, masked_mean
+from emodiffusion.models.layers import freeze
+from emodiffusion.models.losses import audio_motion_loss, latent_loss, upper_denoiser_loss
+from emodiffusion.models.vae import DualVAE
+from emodiffusion.timing import samples_per_frame
 from emodiffusion.train.config import RunConfig
 
 KIND_VAE, KIND_ADAPTER, KIND_MODEL = "dual_vae", "emotion_adapter", "emodiffusion"
@@ -83,7 +86,7 @@ class DenoiserLoss(nn.Module):
         if "features" in batch:  # frozen features from the dataset's cache
             feats, audio_mask = batch["features"], mask
         else:
-            spf = round(enc.sample_rate / enc.fps)
+            spf = round(samples_per_frame(enc.sample_rate, enc.fps))
             feats, audio_mask = enc.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
         cond = enc.project(feats, audio_mask)
         regions = m.vae.split(frames)
@@ -91,9 +94,8 @@ class DenoiserLoss(nn.Module):
         total = frames.new_zeros(())
         if self.audio_motion_head is not None:
             guess = m.vae.split(self.audio_motion_head(cond))  # standardised units, per region
-            per_part = [masked_mean((guess[p] - m.vae.parts[p].standardize(regions[p])).pow(2), mask)
-                        for p in m.vae.part_names]
-            out["audio_motion"] = torch.stack(per_part).mean()
+            target = {p: m.vae.parts[p].standardize(regions[p]) for p in m.vae.part_names}
+            out["audio_motion"] = audio_motion_loss(guess, target, mask)
             total = total + self.lambda_audio_motion * out["audio_motion"]
         with torch.no_grad():
             z0 = {part: m.latent_norm[part].normalize(z) for part, z in m.vae.encode(frames, mask).items()}
@@ -113,7 +115,7 @@ class DenoiserLoss(nn.Module):
                 out[f"{part}/lat"], out[f"{part}/apt"] = losses["lat"], losses["apt"]
                 part_total = losses["total"]
             else:
-                lat = m.schedule.lat_loss(eps, noise, z0[part])
+                lat = latent_loss(m.schedule, eps, noise, z0[part])
                 out[f"{part}/lat"] = lat
                 part_total = self.lambda_lat * lat
             if self.lambda_rec > 0:
@@ -223,37 +225,67 @@ def augmenter(run: RunConfig, sample_rate: int, samples_per_frame: int):
     return prepare
 
 
-def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device):
-    """(loss_module, trainable, datasets, prepare_items, export(trainable) -> Path)."""
-    mc = run.model
-    if stage == "vae":
-        vae = DualVAE(mc.vae)
-        datasets = make_datasets(run)
-        fit_channel_stats(vae, datasets[0])
-        vae.to(device)
+class Stage:
+    """One training stage: ``loss`` (the module the Trainer steps), ``trainable`` (its parameters),
+    ``datasets`` (train, val or None), ``prepare`` (per-batch augmentation or None), ``export()``."""
 
-        def export():
-            return save_module(stage_model_path(out_dir, "vae"), vae, kind=KIND_VAE, config=mc.vae.to_json(),
-                               extra={"model_config": mc.to_json()}, overwrite=True)
-        return VAELoss(vae), vae, datasets, None, export
+    name = ""
+    prepare = None
 
-    if stage == "adapter":
-        regions = FaceRegions.from_upper_names(mc.vae.upper_names)
-        adapter = EmotionAdapter(len(regions.upper), mc.adapter).to(device)
+    def __init__(self, run: RunConfig, out_dir: Path, device: torch.device):
+        self.run, self.out_dir, self.device = run, out_dir, device
+
+    def export(self) -> Path:
+        raise NotImplementedError
+
+
+class VAEStage(Stage):
+    name = "vae"
+
+    def __init__(self, run: RunConfig, out_dir: Path, device: torch.device):
+        super().__init__(run, out_dir, device)
+        self.vae = DualVAE(run.model.vae)
+        self.datasets = make_datasets(run)
+        fit_channel_stats(self.vae, self.datasets[0])
+        self.vae.to(device)
+        self.loss, self.trainable = VAELoss(self.vae), self.vae
+
+    def export(self) -> Path:
+        mc = self.run.model
+        return save_module(stage_model_path(self.out_dir, "vae"), self.vae, kind=KIND_VAE, config=mc.vae.to_json(),
+                           extra={"model_config": mc.to_json()}, overwrite=True)
+
+
+class AdapterStage(Stage):
+    name = "adapter"
+
+    def __init__(self, run: RunConfig, out_dir: Path, device: torch.device):
+        super().__init__(run, out_dir, device)
+        mc = run.model
+        self.regions = FaceRegions.from_upper_names(mc.vae.upper_names)
+        self.adapter = EmotionAdapter(len(self.regions.upper), mc.adapter).to(device)
         train, val = make_datasets(run)
         if not any(r.emotion is not None for r in train.records):
             raise CorpusError(f"{run.data.corpus}: no training clip has an emotion label, so the Emotion Adapter "
                               "cannot be trained (set train.denoiser.lambda_apt=0 to train without it)")
+        self.datasets = (train, val)
+        self.loss, self.trainable = AdapterLoss(self.adapter, self.regions), self.adapter
 
-        def export():
-            return save_module(stage_model_path(out_dir, "adapter"), adapter, kind=KIND_ADAPTER,
-                               config=mc.adapter.to_json(), extra={"upper_names": list(regions.upper_names)},
-                               overwrite=True)
-        return AdapterLoss(adapter, regions), adapter, (train, val), None, export
+    def export(self) -> Path:
+        return save_module(stage_model_path(self.out_dir, "adapter"), self.adapter, kind=KIND_ADAPTER,
+                           config=self.run.model.adapter.to_json(), extra={"upper_names": list(self.regions.upper_names)},
+                           overwrite=True)
 
-    if stage == "denoiser":
-        sc = run.train.denoiser
-        model = EmoDiffusion(mc)
+
+class DenoiserStage(Stage):
+    """The denoisers (and the audio encoder's trainable part) over the frozen VAE and adapter."""
+
+    name = "denoiser"
+
+    def __init__(self, run: RunConfig, out_dir: Path, device: torch.device):
+        super().__init__(run, out_dir, device)
+        mc, sc = run.model, run.train.denoiser
+        model = self.model = EmoDiffusion(mc)
         needed = [("vae", model.vae, KIND_VAE)] + ([("adapter", model.adapter, KIND_ADAPTER)] if sc.lambda_apt > 0 else [])
         for name, module, kind in needed:
             path = stage_model_path(out_dir, name)
@@ -262,34 +294,45 @@ def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device)
                                         f"(emodiffusion train {name} ...) with the same out_dir")
             load_module(path, module, kind=kind)
         model.to(device)
-        datasets = make_datasets(run, feature_encoder=None)
-        fit_latent_normalizers(model, datasets[0], device)
+        self.datasets = make_datasets(run, feature_encoder=None)
+        fit_latent_normalizers(model, self.datasets[0], device)
         if sc.lambda_apt > 0:
-            check = adapter_reads_reconstructions(model, datasets[0], device)
-            if check:
-                print(f"emotion adapter on {check['clips']} training clips: accuracy {check['accuracy_ground_truth']:.2f} "
-                      f"on ground truth, {check['accuracy_vae_reconstruction']:.2f} on the VAE's reconstructions "
-                      f"(chance {1 / 9:.2f})")
-                if check["accuracy_vae_reconstruction"] < 0.5 * check["accuracy_ground_truth"]:
-                    warnings.warn("the Emotion Adapter cannot tell emotions apart in the VAE's reconstructions, so "
-                                  "L_apt will push the denoiser away from good noise estimates; train the VAE longer "
-                                  "or set train.denoiser.lambda_apt=0", stacklevel=2)
-        loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting, sc.lambda_rec,
-                            sc.lambda_audio_motion).to(device)
-        trainable = nn.ModuleDict({"audio_encoder": model.audio_encoder, "denoisers": model.denoisers})
-        if loss.audio_motion_head is not None:
-            trainable["audio_motion_head"] = loss.audio_motion_head
+            warn_if_adapter_cannot_read(adapter_reads_reconstructions(model, self.datasets[0], device))
+        self.loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting, sc.lambda_rec,
+                                 sc.lambda_audio_motion).to(device)
+        self.trainable = nn.ModuleDict({"audio_encoder": model.audio_encoder, "denoisers": model.denoisers})
+        if self.loss.audio_motion_head is not None:
+            self.trainable["audio_motion_head"] = self.loss.audio_motion_head
         enc = model.audio_encoder
-        spf = round(enc.sample_rate / enc.fps)
-        use_cache = mc.audio.kind == "wav2vec2" and not run.train.augment.enabled
-        cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else out_dir / "feature-cache"
-        if use_cache:
-            datasets = make_datasets(run, feature_encoder=enc, cache_dir=cache_dir)
-        prepare = augmenter(run, enc.sample_rate, spf) if run.train.augment.enabled else None
+        if mc.audio.kind == "wav2vec2" and not run.train.augment.enabled:  # frozen features from a disk cache
+            cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else out_dir / "feature-cache"
+            self.datasets = make_datasets(run, feature_encoder=enc, cache_dir=cache_dir)
+        if run.train.augment.enabled:
+            self.prepare = augmenter(run, enc.sample_rate, round(samples_per_frame(enc.sample_rate, enc.fps)))
 
-        def export():
-            return save_module(stage_model_path(out_dir, "denoiser"), model, kind=KIND_MODEL, config=mc.to_json(),
-                               overwrite=True)
-        return loss, trainable, datasets, prepare, export
+    def export(self) -> Path:
+        # the training window goes with the model: inference cuts audio into windows of that length
+        return save_module(stage_model_path(self.out_dir, "denoiser"), self.model, kind=KIND_MODEL,
+                           config=self.run.model.to_json(), extra={"window_frames": self.run.data.max_frames},
+                           overwrite=True)
 
-    raise ValueError(f"unknown stage {stage!r}; expected vae, adapter or denoiser")
+
+def warn_if_adapter_cannot_read(check: dict) -> None:
+    if not check:
+        return
+    print(f"emotion adapter on {check['clips']} training clips: accuracy {check['accuracy_ground_truth']:.2f} "
+          f"on ground truth, {check['accuracy_vae_reconstruction']:.2f} on the VAE's reconstructions "
+          f"(chance {1 / 9:.2f})")
+    if check["accuracy_vae_reconstruction"] < 0.5 * check["accuracy_ground_truth"]:
+        warnings.warn("the Emotion Adapter cannot tell emotions apart in the VAE's reconstructions, so "
+                      "L_apt will push the denoiser away from good noise estimates; train the VAE longer "
+                      "or set train.denoiser.lambda_apt=0", stacklevel=3)
+
+
+STAGES = {cls.name: cls for cls in (VAEStage, AdapterStage, DenoiserStage)}
+
+
+def build_stage(stage: str, run: RunConfig, out_dir: Path, device: torch.device) -> Stage:
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r}; expected vae, adapter or denoiser")
+    return STAGES[stage](run, out_dir, device)

@@ -17,8 +17,8 @@ from emodiffusion.data.importers.common import (
 )
 from emodiffusion.data.importers.resampling import gap_frames, resample_to_grid
 from emodiffusion.fileio import OutputExistsError
+from emodiffusion.timing import SAMPLES_PER_FRAME
 
-SAMPLES_PER_FRAME = SAMPLE_RATE // FPS  # 640 samples of 16 kHz audio per 25 fps frame
 
 #: Audio files looked for beside a capture, in order of preference.
 AUDIO_SUFFIXES = (".wav", ".flac", ".mp3", ".m4a", ".ogg", ".mov", ".mp4")

@@ -25,10 +25,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, MaskedConvBlock, audio_condition,
-                                                  check, check_motion, check_positive_int, masked_mse,
-                                                  masked_velocity_mse, plain_transformer, zero_padding)
+from emodiffusion.models.audio_encoder import build_audio_encoder
+from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, MaskedConvBlock,
+                                                  audio_condition, check, check_motion, check_positive_int,
+                                                  plain_transformer, zero_padding)
+from emodiffusion.models.losses import masked_mse, masked_velocity_mse
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding
 

@@ -1,5 +1,6 @@
 """Pieces every trained baseline shares: the config base, the audio front end, masked losses,
-the masked conv block, and a cosine-schedule diffusion in raw blendshape space.
+the masked conv block, and a cosine-schedule diffusion in raw blendshape space (the motion
+losses are in ``models.losses``).
 
 All baselines read audio through the SAME front end as EmoDiffusion (``build_audio_encoder`` with
 an ``AudioEncoderConfig``), so a difference in the results comes from the motion model, not from
@@ -9,7 +10,6 @@ the audio features. Masks follow the dataset's convention: True = valid frame.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import torch
@@ -17,7 +17,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from emodiffusion.blendshapes import MODEL_51
-from emodiffusion.models.config import ConfigError, from_dict
+from emodiffusion.jsonconfig import ConfigError, from_dict
+from emodiffusion.schedulers import DDIMScheduler, cosine_alphas_cumprod
+from emodiffusion.timing import samples_per_frame
 
 NUM_CHANNELS = len(MODEL_51)
 
@@ -56,7 +58,7 @@ def audio_condition(encoder: nn.Module, batch: dict) -> tuple[torch.Tensor, torc
     mask = batch["mask"]
     if "features" in batch:
         return encoder.project(batch["features"], mask), mask
-    spf = round(encoder.sample_rate / encoder.fps)
+    spf = round(samples_per_frame(encoder.sample_rate, encoder.fps))
     feats, audio_mask = encoder.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
     if not torch.equal(audio_mask, mask):
         raise ValueError(f"audio gives {audio_mask.sum(1).tolist()} frames per clip but the blendshapes have "
@@ -67,31 +69,6 @@ def audio_condition(encoder: nn.Module, batch: dict) -> tuple[torch.Tensor, torc
 def check_motion(x: torch.Tensor, where: str) -> None:
     if x.ndim != 3 or x.shape[-1] != NUM_CHANNELS:
         raise ValueError(f"{where}: expected [batch, frames, {NUM_CHANNELS}] blendshapes, got {list(x.shape)}")
-
-
-# -- losses -------------------------------------------------------------------------------------
-def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over valid frames and all channels (padded frames count for nothing)."""
-    m = mask.unsqueeze(-1).to(pred.dtype)
-    return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp_min(1.0)
-
-
-def masked_velocity_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """MSE of frame-to-frame differences, over pairs of frames that are both valid."""
-    pair = mask[:, 1:] & mask[:, :-1]
-    return masked_mse(pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1], pair)
-
-
-def motion_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, velocity_weight: float,
-                key: str) -> dict:
-    """{key: masked MSE, "velocity" when weighted, "total" = "loss" = their weighted sum}."""
-    out = {key: masked_mse(pred, target, mask)}
-    total = out[key]
-    if velocity_weight > 0:
-        out["velocity"] = masked_velocity_mse(pred, target, mask)
-        total = total + velocity_weight * out["velocity"]
-    out["total"] = out["loss"] = total
-    return out
 
 
 def zero_padding(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -148,19 +125,10 @@ class RawDiffusionConfig(BaselineConfigMixin):
         check(self.eta >= 0, f"{where}.eta", "must be >= 0")
 
 
-def cosine_alphas_cumprod(steps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
-    """abar_t = f(t + 1) / f(0), f(u) = cos(((u / T) + s) / (1 + s) * pi / 2)^2, betas capped at max_beta."""
-    u = torch.arange(steps + 1, dtype=torch.float64)
-    f = torch.cos(((u / steps) + s) / (1 + s) * math.pi / 2) ** 2
-    betas = (1 - f[1:] / f[:-1]).clamp(max=max_beta)
-    return torch.cumprod(1 - betas, dim=0)
-
-
 class RawDiffusion:
-    """Noising, the x0 training target, and DDIM / DDPM sampling for x0-predicting denoisers.
-
-    Steps are 0-based: t = 0 is the least noisy. Sampling visits ``steps`` evenly spaced steps
-    (respacing); DDPM then uses the respaced posterior q(x_prev | x_t, x0), as MDM does.
+    """Noising and the x0 training target for x0-predicting denoisers; sampling with the project's
+    ``DDIMScheduler`` ("linspace" spacing: ``steps`` evenly spaced steps; DDPM then uses the
+    respaced posterior q(x_prev | x_t, x0), as MDM does). Steps are 0-based: t = 0 is the least noisy.
     """
 
     def __init__(self, cfg: RawDiffusionConfig):
@@ -178,38 +146,17 @@ class RawDiffusion:
         ab = self._abar(t, x0)
         return t, ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
+    def scheduler(self) -> DDIMScheduler:
+        """The project's one sampler, with these models' spacing and x0 prediction."""
+        return DDIMScheduler(self.alphas_cumprod, timestep_spacing="linspace", prediction_type="sample",
+                             sampler=self.cfg.sampler, eta=self.cfg.eta)
+
     def timesteps(self, steps: int | None) -> list[int]:
         """Descending steps from the noisiest, evenly spaced."""
-        steps = self.cfg.sample_steps if steps is None else steps
-        T = self.cfg.train_steps
-        if not isinstance(steps, int) or not 1 <= steps <= T:
-            raise ValueError(f"sampling steps must be an int in [1, {T}], got {steps!r}")
-        return sorted({int(round(x)) for x in torch.linspace(0, T - 1, steps).tolist()}, reverse=True)
+        return self.scheduler().timesteps(self.cfg.sample_steps if steps is None else steps)
 
-    @torch.no_grad()
     def sample(self, x0_fn, shape: tuple[int, ...], *, steps: int | None = None, generator=None,
                device=None, dtype=torch.float32) -> torch.Tensor:
         """Run the reverse process from N(0, I); ``x0_fn(x_t, t [B]) -> x0 estimate``."""
-        x = torch.randn(shape, generator=generator, device=device, dtype=dtype)
-        ts = self.timesteps(steps)
-        abar = self.alphas_cumprod
-        for i, t in enumerate(ts):
-            x0 = x0_fn(x, torch.full((shape[0],), t, device=x.device, dtype=torch.long))
-            a_t = float(abar[t])
-            a_prev = float(abar[ts[i + 1]]) if i + 1 < len(ts) else 1.0
-            if i + 1 == len(ts):
-                x = x0
-                break
-            if self.cfg.sampler == "ddpm":
-                beta = 1 - a_t / a_prev  # the respaced step's beta
-                c0 = a_prev ** 0.5 * beta / (1 - a_t)
-                ct = (1 - beta) ** 0.5 * (1 - a_prev) / (1 - a_t)
-                sigma = (beta * (1 - a_prev) / (1 - a_t)) ** 0.5
-                x = c0 * x0 + ct * x
-            else:
-                eps = (x - a_t ** 0.5 * x0) / (1 - a_t) ** 0.5
-                sigma = self.cfg.eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
-                x = a_prev ** 0.5 * x0 + max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
-            if sigma > 0:
-                x = x + sigma * torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-        return x
+        return self.scheduler().sample(x0_fn, shape, steps=self.cfg.sample_steps if steps is None else steps,
+                                       generator=generator, device=device, dtype=dtype)

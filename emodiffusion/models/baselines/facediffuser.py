@@ -20,11 +20,12 @@ import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
-from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion, RawDiffusionConfig,
-                                                  audio_condition, check, check_motion, check_positive_int,
-                                                  from_diffusion_space, motion_loss,
-                                                  to_diffusion_space, zero_padding)
+from emodiffusion.models.audio_encoder import build_audio_encoder
+from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion,
+                                                  RawDiffusionConfig, audio_condition, check, check_motion,
+                                                  check_positive_int, from_diffusion_space, to_diffusion_space,
+                                                  zero_padding)
+from emodiffusion.models.losses import motion_loss
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import TimestepEmbedding
 

@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from emodiffusion.audio.encoders import build_audio_encoder
+from emodiffusion.models.audio_encoder import build_audio_encoder
 from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, audio_condition, check,
-                                                  check_motion, check_positive_int, motion_loss,
-                                                  zero_padding)
+                                                  check_motion, check_positive_int, zero_padding)
+from emodiffusion.models.losses import motion_loss
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, sinusoidal_table
 

@@ -19,11 +19,12 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion, RawDiffusionConfig,
-                                                  audio_condition, check, check_motion, check_positive_int,
-                                                  from_diffusion_space, motion_loss,
-                                                  plain_transformer, to_diffusion_space, zero_padding)
+from emodiffusion.models.audio_encoder import build_audio_encoder
+from emodiffusion.models.baselines.common import (NUM_CHANNELS, BaselineConfigMixin, RawDiffusion,
+                                                  RawDiffusionConfig, audio_condition, check, check_motion,
+                                                  check_positive_int, from_diffusion_space, plain_transformer,
+                                                  to_diffusion_space, zero_padding)
+from emodiffusion.models.losses import motion_loss
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, TimestepEmbedding
 

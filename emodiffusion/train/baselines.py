@@ -1,6 +1,6 @@
 """Train a baseline with the project's Trainer on exactly EmoDiffusion's data and audio features.
 
-    python -m emodiffusion.models.baselines.train NAME --run-config configs/cpu-small.json \
+    python -m emodiffusion.train.baselines NAME --run-config configs/cpu-small.json \
         [--baseline-config my_faceformer.json] [dotted.key=value ...] [--resume]
 
 The run config is the one EmoDiffusion was trained with: its ``data`` block gives the corpus,
@@ -21,8 +21,9 @@ import torch
 
 from emodiffusion import fileio
 from emodiffusion.models.baselines.registry import BASELINES, build_baseline, config_from_json, save_baseline
-from emodiffusion.models.config import ConfigError
+from emodiffusion.jsonconfig import ConfigError
 from emodiffusion.train.config import RunConfig, StageConfig, load_run_config
+from emodiffusion.timing import samples_per_frame
 
 STAGE_BUDGET = {"main": "denoiser", "vq": "vae", "predictor": "denoiser"}
 
@@ -54,7 +55,7 @@ def train_baseline(name: str, run: RunConfig, cfg=None, *, resume: bool = False,
     torch.manual_seed(run.train.seed)  # the same initial weights for the same seed
     model = build_baseline(name, cfg).to(device)
     enc = model.audio_encoder
-    spf = round(enc.sample_rate / enc.fps)
+    spf = round(samples_per_frame(enc.sample_rate, enc.fps))
     use_cache = cfg.audio.kind == "wav2vec2" and not run.train.augment.enabled
     cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else Path(run.train.out_dir) / "feature-cache"
     train_ds, val_ds = make_datasets(run, feature_encoder=enc if use_cache else None, cache_dir=cache_dir)
@@ -81,7 +82,7 @@ def train_baseline(name: str, run: RunConfig, cfg=None, *, resume: bool = False,
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m emodiffusion.models.baselines.train", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m emodiffusion.train.baselines", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(BASELINES))
     p.add_argument("overrides", nargs="*", help="dotted.key=value settings over the run config")
