@@ -13,7 +13,7 @@ import numpy as np
 
 from emodiffusion.blendshapes import BROW_NAMES, DEFAULT_REGIONS, MODEL_51, FaceRegions, channel_index
 from emodiffusion.pipeline import speech_envelope  # the pipeline's silence envelope, scored here too
-from emodiffusion.timing import FPS, SAMPLE_RATE
+from emodiffusion.timing import FPS, SAMPLE_RATE, samples_per_frame
 
 Array = np.ndarray
 BROWS = [channel_index(n) for n in BROW_NAMES]
@@ -119,7 +119,7 @@ def lip_sync(seq: Array, audio: Array, sample_rate: int = SAMPLE_RATE, fps: floa
       frames with jawOpen below ``closed_below``.
     """
     seq = np.asarray(seq, np.float64)
-    env = speech_envelope(audio, sample_rate, fps, frames=seq.shape[0])
+    env = speech_envelope(audio, samples_per_frame(sample_rate, fps), frames=seq.shape[0])
     jaw = seq[:, JAW_OPEN]
     corrs = {lag: lag_correlation(env, jaw, lag) for lag in range(-max_lag, max_lag + 1)}
     silent = silent_frames(env)

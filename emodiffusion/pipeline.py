@@ -33,7 +33,7 @@ from emodiffusion import fileio
 from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
-from emodiffusion.timing import WINDOW_FRAMES, default_overlap, samples_per_frame
+from emodiffusion.timing import WINDOW_FRAMES, default_overlap
 
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "default"
@@ -92,10 +92,10 @@ def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) 
 
 
 # -- silence --------------------------------------------------------------------------------------
-def speech_envelope(audio: np.ndarray, sample_rate: int, fps: float, frames: int | None = None) -> np.ndarray:
-    """RMS loudness per animation frame: the window of frame k is centred on k / fps."""
+def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) -> np.ndarray:
+    """RMS loudness per animation frame of ``hop`` samples (``timing.samples_per_frame``): the
+    window of frame k is centred on sample k * hop."""
     audio = np.asarray(audio, np.float64)
-    hop = samples_per_frame(sample_rate, fps)
     n = frames if frames is not None else int(round(len(audio) / hop))
     half = int(round(hop))  # a window of two hops, centred on the frame time
     out = np.zeros(n)
@@ -262,7 +262,7 @@ class EmoDiffusionPipeline:
         """An Animation at ``fps`` (default: the model's frame rate)."""
         audio = self.load(source, sample_rate, max_duration=max_duration)
         sr, model_fps, s = self.sample_rate, self.fps, self.settings
-        spf = samples_per_frame(sr, model_fps)
+        spf = self.model.audio_encoder.samples_per_frame
         frames = max(1, int(round(len(audio) / spf)))
         at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
@@ -289,7 +289,7 @@ class EmoDiffusionPipeline:
             outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
         values = join_windows(windows, outputs, frames)
         if s.silence_gate:
-            env = speech_envelope(audio, sr, model_fps, frames=frames)
+            env = speech_envelope(audio, spf, frames=frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
         # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
         # is kept on the result (and printed by the CLI) so nothing is hidden.

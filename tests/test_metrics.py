@@ -77,7 +77,7 @@ def test_lip_sync_on_a_mouth_that_follows_the_envelope():
     t = np.arange(sr * 4) / sr
     gate = (np.sin(2 * np.pi * 1.5 * t) > 0).astype(float)   # bursts of speech and silence
     audio = 0.3 * np.sin(2 * np.pi * 220 * t) * gate
-    env = M.speech_envelope(audio, sr, fps)
+    env = M.speech_envelope(audio, sr / fps)
     seq = zeros(len(env))
     seq[:, J] = env / env.max() * 0.6
     r = M.lip_sync(seq, audio, sr, fps)

@@ -112,3 +112,38 @@ def test_average_is_the_mean_of_that_many_samples(pipe):
         m.generate(audio, average=0)
     with pytest.raises(ValueError, match="average"):
         PipelineSettings.from_json({"average": 0}, where="pipeline.json")
+
+
+def test_a_30_fps_model_animates_and_labels_at_30_fps(tmp_path):
+    cfg = json.loads(json.dumps(TINY))
+    cfg["audio"]["fps"] = 30.0
+    torch.manual_seed(0)
+    model = EmoDiffusion(ModelConfig.from_json(cfg).validate())
+    pipe30 = EmoDiffusionPipeline(model, PipelineSettings(window_frames=24, steps=2))
+    assert pipe30.settings.overlap_frames == 6  # timing.default_overlap: a quarter of the window
+    anim = pipe30(speech_like(2.0), 16000)
+    assert anim.fps == 30.0 and anim.values.shape == (60, 51)  # 2 s at the model's 30 fps, 3 windows
+    # another output rate is resampled from the model's 30 fps grid, not from 25
+    at60 = pipe30(speech_like(2.0), 16000, fps=60)
+    assert at60.fps == 60.0 and at60.values.shape == (120, 51)
+    np.testing.assert_allclose(at60.values[::2], anim.values, atol=1e-6)
+    # the frame rate survives a save / load round trip with the training window
+    pipe30.save_pretrained(tmp_path / "p30")
+    again = EmoDiffusionPipeline.from_pretrained(tmp_path / "p30")
+    assert again.fps == 30.0
+    np.testing.assert_array_equal(again(speech_like(2.0), 16000).values, anim.values)
+
+
+def test_from_run_reads_the_training_window_saved_with_the_model(pipe, tmp_path):
+    from emodiffusion.checkpoint import save_module
+
+    run = tmp_path / "run"
+    save_module(run / "emodiffusion", pipe.model, kind="emodiffusion", config=pipe.model.cfg.to_json(),
+                extra={"window_frames": 20})
+    loaded = EmoDiffusionPipeline.from_run(run)
+    assert loaded.settings.window_frames == 20 and loaded.settings.overlap_frames == 5
+    old = tmp_path / "old"  # a run from before the window was saved: must be told
+    save_module(old / "emodiffusion", pipe.model, kind="emodiffusion", config=pipe.model.cfg.to_json())
+    with pytest.raises(ValueError, match="window_frames"):
+        EmoDiffusionPipeline.from_run(old)
+    assert EmoDiffusionPipeline.from_run(old, window_frames=40).settings.window_frames == 40

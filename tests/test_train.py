@@ -13,6 +13,7 @@ from emodiffusion.data.corpus import CorpusWriter
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.fileio import OutputExistsError
 from emodiffusion.models.config import ConfigError
+from emodiffusion.checkpoint import read_sidecar
 from emodiffusion.models.emodiffusion import load_emodiffusion
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
@@ -49,6 +50,8 @@ def test_all_stages_train_and_export(corpus, tmp_path):
     model = load_emodiffusion(out / "emodiffusion")
     bs, mask = model.generate(torch.randn(1, 640 * 12) * 0.1, generator=torch.Generator().manual_seed(0))
     assert bs.shape == (1, 12, 51) and torch.isfinite(bs).all()
+    # the training window is saved with the model, so packaging it needs no --window
+    assert read_sidecar(out / "emodiffusion")["extra"]["window_frames"] == 20  # tiny-test's data.max_frames
     # a second run into the same folder is refused without --resume / --force
     with pytest.raises(OutputExistsError, match="--resume"):
         run_training("vae", TINY, overrides(corpus, out))
@@ -85,6 +88,13 @@ def test_config_overrides_and_errors(corpus):
         load_run_config(TINY, ["model.denoiser.fusion=sideways"])
     with pytest.raises(ConfigError, match="no such config"):
         load_run_config("nope.json")
+    # a value of the wrong type names the key and the type expected (not a bare TypeError)
+    with pytest.raises(ConfigError, match=r"train\.vae\.lr: expected a number, got 'abc'"):
+        load_run_config(TINY, ["train.vae.lr=abc"])
+    with pytest.raises(ConfigError, match=r"train\.vae\.epochs: expected an integer, got 2\.5"):
+        load_run_config(TINY, ["train.vae.epochs=2.5"])
+    with pytest.raises(ConfigError, match=r"model\.denoiser\.emotion_conditioning: expected true or false"):
+        load_run_config(TINY, ["model.denoiser.emotion_conditioning=3"])
     for preset in ("cpu-small.json", "paper.json"):
         cfg = load_run_config(REPO / "configs" / preset)
         assert cfg.model.vae.vae.latent_tokens == 1

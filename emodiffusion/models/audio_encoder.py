@@ -33,7 +33,7 @@ from torch import nn
 from emodiffusion.audio.loading import check_samples, load_audio, resample, to_mono
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder, lengths_to_mask
-from emodiffusion.timing import SAMPLE_RATE
+from emodiffusion.timing import SAMPLE_RATE, samples_per_frame
 
 
 # -- features ------------------------------------------------------------------------------------
@@ -162,6 +162,7 @@ class AudioEncoder(nn.Module):
         cfg.validate()
         self.cfg = cfg
         self.sample_rate, self.fps, self.out_dim = cfg.sample_rate, cfg.fps, cfg.out_dim
+        self.samples_per_frame = samples_per_frame(cfg.sample_rate, cfg.fps)  # audio samples per output frame
 
     def num_frames(self, num_samples: int) -> int:
         return frames_for_samples(num_samples, self.sample_rate, self.fps)

@@ -1,0 +1,59 @@
+"""The inference path stays short: the package modules whose code runs between reading the audio
+and returning the animation (one call of the shipped pipeline on a short file), counted with a
+profiler hook. Not counted: reading the file (audio/loading.py, where the path starts), the command
+line (cli/) and the file writers (export/), which run outside the call."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+import emodiffusion
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
+
+PACKAGE = Path(emodiffusion.__file__).resolve().parent
+NOT_COUNTED = ("audio/loading.py",)
+MAX_MODULES = 6
+
+
+def modules_run(fn) -> list[str]:
+    """Package files (relative to the package) whose functions were called while ``fn()`` ran, in order."""
+    seen: dict[str, None] = {}
+
+    def hook(frame, event, arg):
+        if event == "call":
+            path = Path(frame.f_code.co_filename)
+            if path.is_relative_to(PACKAGE):
+                seen.setdefault(path.relative_to(PACKAGE).as_posix(), None)
+
+    sys.setprofile(hook)
+    try:
+        fn()
+    finally:
+        sys.setprofile(None)
+    return list(seen)
+
+
+def counted(modules: list[str]) -> list[str]:
+    return [m for m in modules if m not in NOT_COUNTED and not m.startswith(("cli/", "export/"))]
+
+
+def test_module_counter_sees_what_runs():
+    from emodiffusion import metrics
+
+    ran = modules_run(lambda: metrics.jitter([np.zeros((4, 51))]))
+    assert ran == ["metrics.py"]
+
+
+@pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
+def test_the_shipped_pipeline_runs_in_at_most_six_modules(tmp_path):
+    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
+    t = np.arange(24000) / 16000
+    wav = tmp_path / "speech.wav"
+    sf.write(wav, (0.3 * np.sin(2 * np.pi * 180 * t) * (np.sin(2 * np.pi * 2 * t) > 0)).astype(np.float32), 16000)
+    ran = modules_run(lambda: pipe(wav, steps=2))
+    assert ran[0] == "pipeline.py" and "audio/loading.py" in ran
+    path = counted(ran)
+    assert len(path) <= MAX_MODULES, f"{len(path)} modules on the inference path: {path}"
