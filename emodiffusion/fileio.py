@@ -28,11 +28,14 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
 
     A crash or exception leaves no half-written file; an existing file is refused unless
-    ``overwrite``.
+    ``overwrite``. An exception removes the temporary file; a killed process cannot, so the
+    temporary's name carries the writer's pid and the next write to ``path`` removes those whose
+    writer is gone.
     """
     path = check_writable(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    _remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the mode a plain open() would
@@ -42,6 +45,29 @@ def atomic_path(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def temporaries_of(path: Path) -> list[Path]:
+    """The temporary files ``atomic_path`` made for ``path`` that are still there."""
+    head, tail = f".{path.name}.", ".tmp" + path.suffix
+    return [path.parent / n for n in os.listdir(path.parent) if n.startswith(head) and n.endswith(tail)]
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    for tmp in temporaries_of(path):
+        pid = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
 
 
 def _umask() -> int:

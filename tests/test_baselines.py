@@ -238,7 +238,8 @@ def test_load_refuses_wrong_kinds_and_bad_configs(tmp_path):
 
     model = tiny_model("faceformer")
     save_module(tmp_path / "other", model, kind="emodiffusion", config=model.cfg.to_json())
-    with pytest.raises(CheckpointError, match="kind"):
+    # the message's own words (the temporary folder is named after this test and holds "kind")
+    with pytest.raises(CheckpointError, match=r"field 'kind' is 'emodiffusion'; expected one of baseline/faceformer"):
         load_baseline(tmp_path / "other")
     save_module(tmp_path / "typo", model, kind="baseline/faceformer", config={**model.cfg.to_json(), "layerz": 2})
     with pytest.raises(CheckpointError, match="layerz"):
@@ -290,3 +291,41 @@ def test_codetalker_codebook_starts_from_latents_and_restarts_dead_codes():
     model.vq.usage[5] = 0.0
     model(batch, None)  # evaluation never touches the codebook
     assert torch.equal(model.vq.codebook.weight.detach(), weight)
+
+
+def _old_raw_diffusion_sample(abar, cfg, x0_fn, shape, steps, generator):
+    """The baselines' own sampler before they moved onto schedulers.DDIMScheduler (the reference)."""
+    x = torch.randn(shape, generator=generator)
+    T = cfg.train_steps
+    ts = sorted({int(round(v)) for v in torch.linspace(0, T - 1, steps).tolist()}, reverse=True)
+    for i, t in enumerate(ts):
+        x0 = x0_fn(x, torch.full((shape[0],), t, dtype=torch.long))
+        a_t = float(abar[t])
+        a_prev = float(abar[ts[i + 1]]) if i + 1 < len(ts) else 1.0
+        if i + 1 == len(ts):
+            return x0
+        if cfg.sampler == "ddpm":
+            beta = 1 - a_t / a_prev
+            sigma = (beta * (1 - a_prev) / (1 - a_t)) ** 0.5
+            x = a_prev ** 0.5 * beta / (1 - a_t) * x0 + (1 - beta) ** 0.5 * (1 - a_prev) / (1 - a_t) * x
+        else:
+            eps = (x - a_t ** 0.5 * x0) / (1 - a_t) ** 0.5
+            sigma = cfg.eta * ((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev)) ** 0.5
+            x = a_prev ** 0.5 * x0 + max(1 - a_prev - sigma ** 2, 0.0) ** 0.5 * eps
+        if sigma > 0:
+            x = x + sigma * torch.randn(x.shape, generator=generator)
+    return x
+
+
+@pytest.mark.parametrize("sampler,eta,steps", [("ddim", 0.0, 10), ("ddim", 0.5, 7), ("ddpm", 0.0, 10), ("ddpm", 0.0, 100)])
+def test_baselines_sample_bit_for_bit_as_with_their_old_sampler(sampler, eta, steps):
+    cfg = RawDiffusionConfig(train_steps=100, sample_steps=steps, sampler=sampler, eta=eta)
+    d = RawDiffusion(cfg)
+    w = torch.randn(3, 3, generator=torch.Generator().manual_seed(9))
+
+    def x0_fn(x_t, t):  # some x0 estimate that depends on x_t and t
+        return torch.tanh(x_t @ w) * (1 - t.float().view(-1, 1, 1) / 200)
+
+    new = d.sample(x0_fn, (2, 5, 3), generator=torch.Generator().manual_seed(4))
+    old = _old_raw_diffusion_sample(d.alphas_cumprod, cfg, x0_fn, (2, 5, 3), steps, torch.Generator().manual_seed(4))
+    assert torch.equal(new, old)

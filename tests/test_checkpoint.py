@@ -1,5 +1,6 @@
 import json
 import pickle
+from pathlib import Path
 
 import pytest
 import torch
@@ -41,19 +42,48 @@ def test_no_clobber_and_kind_check(tmp_path):
         load_module(tmp_path / "m", model, kind="adapter")
 
 
-def test_pickle_renamed_is_refused(tmp_path):
+def test_other_bytes_are_not_safetensors(tmp_path):
     model, _ = tiny_dual()
     save_module(tmp_path / "m", model, kind="dual_vae")
-    tensors, json_path = checkpoint_paths(tmp_path / "m")
-    torch.save(model.state_dict(), tensors)  # a zip pickle
-    with pytest.raises(CheckpointError, match="pickle"):
-        load_module(tmp_path / "m", model)
-    tensors.write_bytes(pickle.dumps({"a": 1}, protocol=4))
-    with pytest.raises(CheckpointError, match="pickle"):
-        load_module(tmp_path / "m", model)
+    tensors, _ = checkpoint_paths(tmp_path / "m")
     tensors.write_bytes(b"\x05\x00\x00\x00\x00\x00\x00\x00hello world")
     with pytest.raises(CheckpointError, match="not a safetensors"):
         load_module(tmp_path / "m", model)
+
+
+class _LeavesAMark:
+    """Unpickling this touches a file: proof that a loader ran pickle code."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+REFUSAL = r"is a pickle / torch\.save file, not safetensors; refusing to load it"
+
+
+@pytest.mark.parametrize("how", ["torch.save", "pickle.dumps"])
+def test_a_pickle_with_a_matching_sidecar_hash_is_refused_unopened(tmp_path, how):
+    """The sidecar's hash is right, so only the format check stands between the file and pickle."""
+    from emodiffusion import checkpoint
+
+    model, _ = tiny_dual()
+    save_module(tmp_path / "m", model, kind="dual_vae")
+    tensors, json_path = checkpoint_paths(tmp_path / "m")
+    marker = tmp_path / "unpickled"
+    payload = {"weights": model.state_dict(), "mark": _LeavesAMark(marker)}
+    if how == "torch.save":
+        torch.save(payload, tensors)
+    else:
+        tensors.write_bytes(pickle.dumps(payload, protocol=4))
+    meta = json.loads(json_path.read_text())
+    meta["sha256"] = checkpoint._sha256(tensors)
+    json_path.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match=REFUSAL):
+        load_module(tmp_path / "m", model)
+    assert not marker.exists()
 
 
 def test_tampered_tensor_file_fails_hash(tmp_path):

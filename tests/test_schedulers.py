@@ -149,3 +149,68 @@ def test_sample_prediction_converts_to_noise_and_back():
     assert latent_loss(z0_s, noise, noise, z0) > 0
     with pytest.raises(ConfigError, match="prediction"):
         DiffusionConfig(prediction="v").validate()
+
+
+# -- the DDIM step against the closed form, and the sampler against diffusers ------------------------
+# abar_t = 0.2 -> abar_prev = 0.5; x = (1, -2), eps = (0.5, 0.25). By hand (30-digit decimals):
+#   x0      = (x - sqrt(0.8) eps) / sqrt(0.2)                         = (1.2360679775, -4.9721359550)
+#   eta = 0: sqrt(0.5) x0 + sqrt(0.5) eps                             = (1.2275854395, -3.3390543555)
+#   eta = 1: sigma = sqrt(0.5 / 0.8 * (1 - 0.2 / 0.5)) = 0.6123724357;
+#            sqrt(0.5) x0 + sqrt(1 - 0.5 - sigma^2) eps (+ sigma noise) = (1.0508087442, -3.4274427031)
+HAND_TABLE = torch.tensor([0.9, 0.5, 0.2], dtype=torch.float64)
+HAND_X = torch.tensor([1.0, -2.0], dtype=torch.float64)
+HAND_EPS = torch.tensor([0.5, 0.25], dtype=torch.float64)
+
+
+def test_one_ddim_step_equals_the_closed_form_worked_by_hand():
+    from emodiffusion.schedulers import DDIMScheduler
+
+    s = DDIMScheduler(HAND_TABLE, eta=0.0)
+    torch.testing.assert_close(s.step(HAND_EPS, 2, 1, HAND_X), torch.tensor([1.2275854395, -3.3390543555], dtype=torch.float64),
+                               rtol=0, atol=1e-9)
+    # the last step returns the x_0 estimate itself
+    torch.testing.assert_close(s.step(HAND_EPS, 2, None, HAND_X), torch.tensor([1.2360679775, -4.9721359550], dtype=torch.float64),
+                               rtol=0, atol=1e-9)
+    # a z_0-predicting model's output is the x_0 estimate: the same step from it
+    x0 = torch.tensor([1.2360679775, -4.9721359550], dtype=torch.float64)
+    torch.testing.assert_close(DDIMScheduler(HAND_TABLE, prediction_type="sample").step(x0, 2, 1, HAND_X),
+                               torch.tensor([1.2275854395, -3.3390543555], dtype=torch.float64), rtol=0, atol=1e-9)
+    noisy = DDIMScheduler(HAND_TABLE, eta=1.0)
+    noise = torch.randn(2, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    out = noisy.step(HAND_EPS, 2, 1, HAND_X, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(out, torch.tensor([1.0508087442, -3.4274427031], dtype=torch.float64) + 0.6123724357 * noise,
+                               rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("spacing,steps", [("linspace", 50), ("linspace", 7), ("leading", 50), ("leading", 30),
+                                           ("trailing", 50), ("trailing", 30)])
+def test_timestep_spacings_are_diffusers(spacing, steps):
+    diffusers = pytest.importorskip("diffusers")
+    ref = diffusers.DDIMScheduler(num_train_timesteps=1000, timestep_spacing=spacing)
+    ref.set_timesteps(steps)
+    from emodiffusion.schedulers import timestep_schedule
+
+    assert timestep_schedule(1000, steps, spacing) == ref.timesteps.tolist()
+
+
+@pytest.mark.parametrize("eta", [0.0, 1.0])
+def test_ddim_sampler_equals_diffusers_ddim(eta):
+    """EmoDiffusion's schedule and spacing (strided = diffusers' trailing when T / steps is whole)."""
+    diffusers = pytest.importorskip("diffusers")
+    cfg = DiffusionConfig()
+    ours = NoiseSchedule(cfg)
+    ref = diffusers.DDIMScheduler(num_train_timesteps=cfg.train_steps, beta_start=cfg.beta_start,
+                                  beta_end=cfg.beta_end, beta_schedule="scaled_linear", clip_sample=False,
+                                  set_alpha_to_one=True, timestep_spacing="trailing", prediction_type="epsilon")
+    ref.set_timesteps(50)
+    assert ours.ddim_timesteps(50) == ref.timesteps.tolist()
+
+    def eps_fn(x, t):
+        return 0.3 * x + 0.001 * t.to(x.dtype).view(-1, 1, 1)
+
+    x_T = torch.randn(2, 3, 4, generator=torch.Generator().manual_seed(0))
+    got = ours.ddim_sample(eps_fn, x_T.shape, steps=50, eta=eta, z_T=x_T.clone(), generator=torch.Generator().manual_seed(1))
+    x, g = x_T.clone(), torch.Generator().manual_seed(1)
+    for t in ref.timesteps:
+        x = ref.step(eps_fn(x, t.repeat(2)), t, x, eta=eta, generator=g).prev_sample
+    torch.testing.assert_close(got, x, rtol=1e-4, atol=1e-4)
