@@ -18,12 +18,13 @@ import torch
 from emodiffusion.models.baselines.registry import BASELINES, build_baseline
 from emodiffusion.train.baselines import baseline_config
 from emodiffusion.train.config import load_run_config
+from emodiffusion.timing import SAMPLE_RATE, SAMPLES_PER_FRAME
 
 
 def random_batch(bs: int, frames: int, device) -> dict:
     g = torch.Generator().manual_seed(0)
     b = {"blendshapes": torch.rand(bs, frames, 51, generator=g), "mask": torch.ones(bs, frames, dtype=torch.bool),
-         "audio": torch.randn(bs, frames * 640, generator=g) * 0.1, "lengths": torch.full((bs,), frames),
+         "audio": torch.randn(bs, frames * SAMPLES_PER_FRAME, generator=g) * 0.1, "lengths": torch.full((bs,), frames),
          "emotion": torch.zeros(bs, dtype=torch.long), "intensity": torch.ones(bs)}
     return {k: v.to(device) for k, v in b.items()}
 
@@ -86,7 +87,7 @@ def main() -> None:
                          else f"{median_time(step, args.repeats, device):.3f}")
         gen_cells = []
         for seconds in args.clip_seconds:
-            audio = torch.randn(1, int(seconds * 16000), generator=torch.Generator().manual_seed(1)).to(device) * 0.1
+            audio = torch.randn(1, int(seconds * SAMPLE_RATE), generator=torch.Generator().manual_seed(1)).to(device) * 0.1
             gen = torch.Generator(device=device)
             gen_cells.append(f"{median_time(lambda: model.generate(audio, generator=gen.manual_seed(0)), args.repeats, device):.3f}")
         print(f"| {name} | {params / 1e6:.2f} M | {'; '.join(cells)} | " + " | ".join(gen_cells) + " |", flush=True)

@@ -20,6 +20,7 @@ import torch
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.timing import SAMPLES_PER_FRAME
 
 
 def main(argv=None) -> int:
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
     p.add_argument("--timesteps", default="999,700,400,100")
     a = p.parse_args(argv)
     if a.run is not None:
-        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window or 100)
+        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window)
     else:
         pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     m = pipe.model.eval()
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     recs = [r for r in corpus.split("test") if r.frames >= win][: a.clips]
     if len(recs) < 2:
         raise SystemExit(f"{a.corpus}: fewer than 2 test clips of {win} frames")
-    spf = 16000 // 25
+    spf = SAMPLES_PER_FRAME
     x = torch.stack([torch.from_numpy(corpus.load_blendshapes(r)[:win]) for r in recs])
     audio = torch.stack([torch.from_numpy(np.ascontiguousarray(corpus.load_audio(r)[: win * spf], np.float32)) for r in recs])
     mask = torch.ones(x.shape[:2], dtype=torch.bool)

@@ -28,7 +28,6 @@ from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.timing import default_overlap
 from emodiffusion.pipeline import join_windows, plan_windows
 from fbe_floor import mean_faces
 
@@ -65,7 +64,7 @@ def main(argv=None) -> int:
     p.add_argument("--corpus", type=Path, required=True)
     p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT, help="a pipeline folder")
     p.add_argument("--run", type=Path, default=None, help="instead: a finished training run's out_dir")
-    p.add_argument("--window", type=int, default=None, help="with --run: the training crop length (frames)")
+    p.add_argument("--window", type=int, default=None, help="with --run: the training crop (frames), for runs that did not save it")
     p.add_argument("--split", default="test")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--steps", type=int, default=None)
@@ -81,9 +80,7 @@ def main(argv=None) -> int:
     gts = [corpus.load_blendshapes(r) for r in recs]
     audios = [corpus.load_audio(r) for r in recs]
     if a.run is not None:
-        if a.window is None:
-            p.error("--run needs --window (the run's data.max_frames)")
-        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=default_overlap(a.window))
+        pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window)
     else:
         pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     t0 = time.perf_counter()

@@ -17,6 +17,7 @@ import torch
 from emodiffusion.blendshapes import channel_index
 from emodiffusion.data.dataset import ClipDataset, collate_clips
 from emodiffusion.models.emodiffusion import load_emodiffusion
+from emodiffusion.timing import SAMPLES_PER_FRAME
 
 
 def main() -> None:
@@ -53,7 +54,7 @@ def main() -> None:
         report("VAE reconstruction", rec)
         for c in args.clip_z0:
             m.schedule.cfg.clip_z0 = c
-            y, _ = m.generate(b["audio"], b["lengths"] * 640, num_frames=x.shape[1], generator=torch.Generator().manual_seed(0))
+            y, _ = m.generate(b["audio"], b["lengths"] * SAMPLES_PER_FRAME, num_frames=x.shape[1], generator=torch.Generator().manual_seed(0))
             report(f"generated, clip_z0={c:g}", y)
 
 

@@ -38,7 +38,6 @@ from emodiffusion.data.corpus import Corpus
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.timing import default_overlap
 from fbe_floor import mean_faces
 
 
@@ -59,20 +58,21 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, required=True)
     p.add_argument("--run", type=Path, required=True, help="a finished training run's out_dir")
-    p.add_argument("--window", type=int, default=50, help="the run's training crop (frames)")
+    p.add_argument("--window", type=int, default=None, help="the run's training crop (frames), for runs that did not save it")
     p.add_argument("--clips", type=int, default=64)
     p.add_argument("--samples", type=int, default=8)
     p.add_argument("--emotion-given", action="store_true")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/pipeline_limits"))
     a = p.parse_args(argv)
     t0 = time.perf_counter()
-    pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window, overlap_frames=default_overlap(a.window))
+    pipe = EmoDiffusionPipeline.from_run(a.run, window_frames=a.window)
+    a.window = pipe.settings.window_frames
     m = pipe.model.eval()
     corpus = Corpus(a.corpus)
     recs = [r for r in corpus.split("test") if r.frames >= a.window][: a.clips]
     if not recs:
         raise SystemExit(f"{a.corpus}: no test clip of {a.window} frames")
-    W, spf, B = a.window, 16000 // 25, len(recs)
+    W, spf, B = a.window, round(pipe.model.audio_encoder.samples_per_frame), len(recs)
     x = torch.stack([torch.from_numpy(corpus.load_blendshapes(r)[:W]) for r in recs])
     audio = torch.stack([torch.from_numpy(np.ascontiguousarray(corpus.load_audio(r)[: W * spf], np.float32)) for r in recs])
     mask = torch.ones(B, W, dtype=torch.bool)

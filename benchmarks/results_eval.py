@@ -14,8 +14,8 @@ import numpy as np
 
 from emodiffusion import metrics as M
 from emodiffusion.timing import default_overlap
+from emodiffusion.timing import SAMPLE_RATE, SAMPLES_PER_FRAME
 
-SAMPLE_RATE = 16000
 
 
 class GroundTruth:
@@ -101,7 +101,7 @@ def evaluate_model(plan, model: str) -> dict:
         files = speech_files(REAL_SPEECH)[: plan.preset.get("real_speech_files")]  # None: all
         for path in files if model != "ground-truth" else []:
             audio = load_audio(path, SAMPLE_RATE)
-            frames = int(len(audio) // (SAMPLE_RATE // 25))
+            frames = int(len(audio) // SAMPLES_PER_FRAME)
             for seed in seeds[: plan.preset["eval"].get("real_speech_seeds")]:
                 pred = predictor.predict(audio, frames, seed=seed)
                 rows.append({"file": str(path.relative_to(REAL_SPEECH)), "seed": seed, **M.lip_sync(pred, audio)})

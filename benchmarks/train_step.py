@@ -18,12 +18,13 @@ from emodiffusion.models.layers import freeze
 from emodiffusion.models.emodiffusion import EmoDiffusion
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import AdapterLoss, DenoiserLoss, VAELoss
+from emodiffusion.timing import SAMPLES_PER_FRAME
 
 
 def batch(bs: int, frames: int) -> dict:
     g = torch.Generator().manual_seed(0)
     return {"blendshapes": torch.rand(bs, frames, 51, generator=g), "mask": torch.ones(bs, frames, dtype=torch.bool),
-            "audio": torch.randn(bs, frames * 640, generator=g) * 0.1, "lengths": torch.full((bs,), frames),
+            "audio": torch.randn(bs, frames * SAMPLES_PER_FRAME, generator=g) * 0.1, "lengths": torch.full((bs,), frames),
             "emotion": torch.randint(0, 9, (bs,), generator=g), "intensity": torch.ones(bs), "ids": [""] * bs}
 
 
@@ -67,7 +68,7 @@ def main() -> None:
     print(f"denoiser  batch {bs['denoiser']:3d}: {t:.3f} s/step")
     freeze(model)
     t0 = time.perf_counter()
-    model.generate(torch.randn(1, args.frames * 640) * 0.1, generator=torch.Generator().manual_seed(0))
+    model.generate(torch.randn(1, args.frames * SAMPLES_PER_FRAME) * 0.1, generator=torch.Generator().manual_seed(0))
     print(f"generate  1 clip, {run.model.diffusion.sample_steps} DDIM steps: {time.perf_counter() - t0:.3f} s")
 
 
