@@ -1,12 +1,12 @@
 """The EmoDiffusion networks. Import from the submodules:
 
-- ``config``   every setting (ModelConfig and one dataclass per component)
-- ``layers``   positional encodings, skip transformer encoder/decoder
-- ``vae``      MotionVAE, DualVAE
-- ``denoiser`` LatentDenoiser (epsilon_theta)
-- ``adapter``  EmotionAdapter (F_apt) and the L_upper loss
-- ``pipeline`` EmoDiffusion, the whole model with ``generate``
-
-(Nothing is imported here, so ``emodiffusion.schedulers`` can depend on ``models.config`` without
-a cycle.)
+- ``config``        every setting (ModelConfig and one dataclass per component)
+- ``layers``        positional encodings, skip transformer encoder/decoder
+- ``audio_encoder`` log-mel features and the audio encoders (tau_theta)
+- ``vae``           MotionVAE, DualVAE
+- ``adapter``       EmotionAdapter (F_apt)
+- ``losses``        every training loss (L_lat, L_upper, the VAE's, the adapter's, the baselines')
+- ``emodiffusion``  EmoDiffusion, the whole model with ``generate``, and its LatentDenoiser
+- ``evaluator``     the separate emotion classifier that judges results
+- ``baselines/``    the comparison models
 """
