@@ -1,7 +1,7 @@
 """One synthetic clip: phrases spoken with an emotional voice, then performed.
 
-The clip is silence, phrase, pause, phrase, ..., silence at 22050 Hz (eSpeak's rate), resampled
-once to 16 kHz. Phrases are added while that brings the clip closer to the target duration.
+The clip is silence, phrase, pause, phrase, ..., silence at the engine's rate (eSpeak 22050 Hz,
+Festival and flite 16 kHz), resampled once to 16 kHz. Phrases are added while that brings the clip closer to the target duration.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 
 from emodiffusion.audio.loading import SAMPLE_RATE, resample
 from emodiffusion.data.corpus import FPS, frames_for_duration
-from emodiffusion.data.synth import prosody
+from emodiffusion.data.synth import engines, prosody
 from emodiffusion.data.synth.espeak import EspeakEngine
 from emodiffusion.data.synth.performer import EmotionSegment, perform
 from emodiffusion.data.synth.sentences import Phrase, split_phrase
@@ -27,7 +27,7 @@ class ClipSpec:
     clip_id: str
     split: str
     language: str
-    variant: str                      # eSpeak voice variant, e.g. m3
+    variant: str                      # the engine's voice: eSpeak variant (m3), Festival / flite voice name
     emotion: str                      # the emotion the clip ends in (its label)
     intensity: float
     phrases: tuple[Phrase, ...]       # candidates, used in order while the clip is short
@@ -35,10 +35,17 @@ class ClipSpec:
     seed: int
     first_emotion: str | None = None  # set for clips whose emotion changes after phrase 1
     first_intensity: float | None = None
+    engine: str = "espeak"            # engines.ENGINES
 
     @property
     def voice(self) -> str:
-        return prosody.voice_name(self.language, self.variant)
+        """The engine's name for the voice (eSpeak: language+variant)."""
+        return prosody.voice_name(self.language, self.variant) if self.engine == "espeak" else self.variant
+
+    @property
+    def speaker(self) -> str:
+        """The corpus's speaker field: eSpeak's voice name as before, else engine:voice."""
+        return self.voice if self.engine == "espeak" else f"{self.engine}:{self.variant}"
 
 
 @dataclass
@@ -64,9 +71,15 @@ def _phone_intervals(events, offset_s: float, sr: int) -> list[tuple[str, float,
 
 def render_clip(spec: ClipSpec, engine: EspeakEngine | None = None) -> RenderedClip:
     """Speak and perform ``spec``. The same spec in the same call order gives the same clip."""
-    engine = engine or EspeakEngine.get()
+    if spec.engine not in engines.ENGINES:
+        raise ValueError(f"clip {spec.clip_id}: unknown engine {spec.engine!r}; known: {', '.join(engines.ENGINES)}")
+    if spec.engine != "espeak" and spec.language != "en":
+        raise ValueError(f"clip {spec.clip_id}: {spec.engine} speaks only en, not {spec.language!r}")
+    espeak = spec.engine == "espeak"
+    if espeak:
+        engine = engine or EspeakEngine.get()
     rng = np.random.default_rng(spec.seed)
-    sr = engine.sample_rate
+    sr = engine.sample_rate if espeak else 16000  # Festival (resampled inside it) and flite give 16 kHz
     changes = spec.first_emotion is not None
     if not spec.phrases:
         raise ValueError(f"clip {spec.clip_id}: no phrases to speak")
@@ -98,12 +111,18 @@ def render_clip(spec: ClipSpec, engine: EspeakEngine | None = None) -> RenderedC
                 change_s = (cursor + len(pause) / 2) / sr
             pieces.append(pause)
             cursor += len(pause)
-        ssml = prosody.phrase_ssml(phrase, style, rng)
-        syn = engine.synthesize(ssml, voice=spec.voice, ssml=True, seed=int(rng.integers(2 ** 31)),
-                                **prosody.espeak_parameters(style, spec.language))
-        audio = syn.samples.astype(np.float32) * (AUDIO_GAIN / 32768.0)
+        if espeak:
+            ssml = prosody.phrase_ssml(phrase, style, rng)
+            syn = engine.synthesize(ssml, voice=spec.voice, ssml=True, seed=int(rng.integers(2 ** 31)),
+                                    **prosody.espeak_parameters(style, spec.language))
+            audio = syn.samples.astype(np.float32) * (AUDIO_GAIN / 32768.0)
+            ph = _phone_intervals(syn.events, cursor / sr, sr)
+        else:  # rate, pitch level and range only: no per-word contour or accents (docs/performer.md)
+            audio, engine_sr, local = engines.speak_english(spec.engine, spec.voice, phrase.text, style)
+            if engine_sr != sr:
+                raise ValueError(f"clip {spec.clip_id}: {spec.engine} gave {engine_sr} Hz, expected {sr} Hz")
+            ph = [(n, cursor / sr + a, cursor / sr + b) for n, a, b in local]
         audio = prosody.apply_tremolo(audio, style.tremolo, sr, rng)
-        ph = _phone_intervals(syn.events, cursor / sr, sr)
         end_s = (cursor + len(audio)) / sr
         if ph and ph[-1][2] < end_s:  # eSpeak's echo tail after END is silence for the face
             phones.append(("", ph[-1][2], end_s))
