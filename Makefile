@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 # A local CPU build of torch; any other torch would pull a multi-GB CUDA build.
 TORCH_PIN := torch==2.13.0
 
-.PHONY: demo test venv install install-dev clean web
+.PHONY: demo test venv install install-dev clean web voices
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,7 @@ $(VENV)/.installed: $(VENV)/.torch pyproject.toml
 
 $(VENV)/.installed-dev: $(VENV)/.installed
 	$(BIN)/python -m pip install -q -e ".[dev]"
+	@tools/install_voices.sh
 	@if ! command -v npm >/dev/null 2>&1; then echo "npm not found: the viewer's three.js is not built (its browser tests will skip)"; \
 	elif ! $(MAKE) --no-print-directory web; then echo "warning: make web failed; the viewer tests will retry it"; fi
 	touch $@
@@ -33,6 +34,10 @@ web: $(VENDOR_STAMP)
 
 $(VENDOR_STAMP): web/package.json web/package-lock.json web/build.mjs
 	cd web && npm ci --no-audit --no-fund --loglevel=error && node build.mjs
+
+# Festival and flite for the synthetic corpus (apt, as root; a message and no failure otherwise).
+voices:
+	@tools/install_voices.sh
 
 install: $(VENV)/.installed
 install-dev: $(VENV)/.installed-dev
