@@ -9,15 +9,25 @@ still match. Every step is deterministic.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 FRAME_PERIOD_MS = 5.0
 INSTALL_HINT = "pip install pyworld (the emodiffusion[voices] extra; it compiles a small C++ library)"
 
 
+def _import():
+    # pyworld 0.3.5 imports pkg_resources, which warns on every import (one per worker process).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        import pyworld
+    return pyworld
+
+
 def have_pyworld() -> bool:
     try:
-        import pyworld  # noqa: F401
+        _import()
     except ImportError:
         return False
     return True
@@ -25,10 +35,9 @@ def have_pyworld() -> bool:
 
 def _pyworld():
     try:
-        import pyworld
+        return _import()
     except ImportError as exc:
         raise RuntimeError(f"pitch / formant shifting needs pyworld: {INSTALL_HINT}") from exc
-    return pyworld
 
 
 def shift_voice(audio: np.ndarray, sample_rate: int, *, semitones: float = 0.0, range_scale: float = 1.0,

@@ -203,6 +203,8 @@ def corpus_summary(root: str | Path) -> dict:
         "intensities": counts(lambda r: r.intensity),
         "speakers": counts(lambda r: r.speaker),
         "languages": counts(lambda r: r.language),
+        # the speech engine of synthetic clips (extra.engine, docs/corpus-format.md); {} for other corpora
+        "engines": counts(lambda r: r.extra.get("engine")) if any("engine" in r.extra for r in recs) else {},
         "emotion_changes": sum(1 for r in recs if r.emotion_segments and len(r.emotion_segments) > 1),
         "channels": {
             name: {"min": float(mins[i]), "mean": float(sums[i] / max(count, 1)), "max": float(maxs[i])}
@@ -221,6 +223,8 @@ def format_summary(s: dict) -> str:
     ]
     for key in ("splits", "emotions", "intensities", "speakers", "languages"):
         lines.append(f"  {key:<11} " + ", ".join(f"{k}: {v}" for k, v in s[key].items()))
+    if s.get("engines"):
+        lines.append("  engines     " + ", ".join(f"{k}: {v}" for k, v in s["engines"].items()))
     lines.append(f"  clips whose emotion changes: {s['emotion_changes']}")
     if s["channels"]:
         ch = s["channels"]
