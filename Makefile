@@ -24,6 +24,7 @@ $(VENV)/.installed: $(VENV)/.torch pyproject.toml
 $(VENV)/.installed-dev: $(VENV)/.installed
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	@tools/install_voices.sh
+	@$(BIN)/python -m pip install -q -e ".[voices]" || echo "note: pyworld did not install (it may need a C++ compiler): pitch / formant augmentation and the Festival HTS voice are skipped, their tests too"
 	@if ! command -v npm >/dev/null 2>&1; then echo "npm not found: the viewer's three.js is not built (its browser tests will skip)"; \
 	elif ! $(MAKE) --no-print-directory web; then echo "warning: make web failed; the viewer tests will retry it"; fi
 	touch $@

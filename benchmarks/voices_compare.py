@@ -16,7 +16,8 @@
    festival ked_diphone and flite awb voices), per engine of the clip: mouth FBE and jaw-loudness
    correlation (``emodiffusion.metrics``), and with ``--real-cmd`` runs the real-speech benchmark
    on each model (``{model}``: the model's .safetensors, ``{out}``: a folder for its results).
-Writes OUT/voices_compare.md and .json.
+Writes OUT/voices_compare.md and .json (``--tag`` renames them: one run per variant keeps each
+job short on a small machine; the corpora and models are reused by later runs).
 """
 
 from __future__ import annotations
@@ -100,6 +101,7 @@ def main() -> None:
     ap.add_argument("--run-config", type=Path, default=ROOT / "configs" / "cpu-small.json")
     ap.add_argument("--variants", default="espeak:none,espeak:default,espeak:voice,mixed:default,mixed:voice")
     ap.add_argument("--real-cmd", default=None, help="command run per model; {model} and {out} are filled in")
+    ap.add_argument("--tag", default="voices_compare", help="name of the OUT/<tag>.md and .json written")
     args = ap.parse_args()
     variants = [tuple(v.split(":")) for v in args.variants.split(",")]
     for v in variants:
@@ -142,8 +144,8 @@ def main() -> None:
                 lines.append(f"| {row['variant']} | {row['train_seconds']:.0f} | {cname} | {key} | {g['clips']} | "
                              f"{100 * g['FBE_mouth']:.2f} | {g['env_corr']:.3f} |")
     text = "\n".join(lines) + "\n"
-    fileio.write_text(args.out / "voices_compare.md", text, overwrite=True)
-    fileio.write_json(args.out / "voices_compare.json", {"args": vars(args) | {"out": str(args.out),
+    fileio.write_text(args.out / f"{args.tag}.md", text, overwrite=True)
+    fileio.write_json(args.out / f"{args.tag}.json", {"args": vars(args) | {"out": str(args.out),
                       "run_config": str(args.run_config)}, "results": results}, overwrite=True)
     print(text)
 

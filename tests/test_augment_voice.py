@@ -11,10 +11,11 @@ import torch
 from scipy.signal import lfilter
 
 from emodiffusion.audio.augment import AugmentConfig, augment_clip, band_limit, shift_voice
+from emodiffusion.audio.voice_shift import INSTALL_HINT, have_pyworld
 from emodiffusion.data.synth.features import pitch_hz
 from emodiffusion.models.config import ConfigError
 
-pytest.importorskip("pyworld", reason="pitch / formant shift need pyworld (pip install pyworld)")
+needs_world = pytest.mark.skipif(not have_pyworld(), reason=f"pitch / formant shift need pyworld: {INSTALL_HINT}")
 SR = 16000
 
 
@@ -44,6 +45,7 @@ def envelope_peak(x, lo=400, hi=2500) -> float:
     return float(freqs[band][np.argmax(smooth[band])])
 
 
+@needs_world
 @pytest.mark.parametrize("semitones", [-3.0, 4.0])
 def test_pitch_shift_moves_f0_by_the_asked_semitones_and_keeps_length(semitones):
     x = torch.from_numpy(vowel())
@@ -54,6 +56,7 @@ def test_pitch_shift_moves_f0_by_the_asked_semitones_and_keeps_length(semitones)
     assert envelope_peak(y) == pytest.approx(envelope_peak(x), rel=0.08)  # formants stay
 
 
+@needs_world
 def test_formant_shift_moves_the_resonance_not_the_pitch():
     x = torch.from_numpy(vowel())
     y = shift_voice(x, SR, formant_ratio=1.2)
@@ -74,6 +77,7 @@ def test_band_limit_removes_energy_outside_the_band():
     assert abs(db((freqs > 500) & (freqs < 2800))) < 0.5
 
 
+@needs_world
 def test_augment_clip_applies_the_new_effects_deterministically():
     cfg = AugmentConfig(enabled=True, noise_prob=0, reverb_prob=0, gain_prob=0, tilt_prob=0, speed_prob=0,
                         band_prob=1.0, lowpass_hz=[3000.0, 3000.0], highpass_hz=[100.0, 100.0],

@@ -26,7 +26,8 @@ ENGINE_VOICES = [(e, v) for e in ("festival", "flite") for v in engines.voices_o
 
 def _synth(engine, voice, **kw):
     if voice not in FOUND.get(engine, ()):
-        pytest.skip(f"{engine} voice {voice} not installed ({(festival if engine == 'festival' else flite).INSTALL_HINT})")
+        why = [m for m in _MISSING if m.startswith((f"{engine} voice {voice} ", f"{engine} is not"))]
+        pytest.skip(why[0] if why else f"{engine} voice {voice} not installed")
     return (festival if engine == "festival" else flite).synthesize(TEXT, voice, **kw)
 
 
@@ -163,3 +164,12 @@ def test_cli_names_a_missing_engine_and_goes_on(tmp_path, monkeypatch):
     assert {r.extra["engine"] for r in Corpus(out)} <= {"espeak", "flite"}
     res = CliRunner().invoke(app, ["corpus", "synth", str(tmp_path / "d"), "--clips", "3", "--engines", "festival"])
     assert res.exit_code == 1 and "festival not installed" in res.output
+
+
+def test_hts_voice_is_skipped_with_a_reason_without_pyworld(monkeypatch):
+    if "cmu_us_slt_arctic_hts" not in FOUND.get("festival", ()):
+        pytest.skip("the Festival HTS voice is not installed here")
+    monkeypatch.setattr(engines.voice_shift, "have_pyworld", lambda: False)
+    found, missing = engines.available(("festival",))
+    assert "cmu_us_slt_arctic_hts" not in found["festival"] and "kal_diphone" in found["festival"]
+    assert any("cmu_us_slt_arctic_hts needs pyworld" in m and "pip install pyworld" in m for m in missing)
