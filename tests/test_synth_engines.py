@@ -17,6 +17,7 @@ from emodiffusion.data.synth.arpabet import ARPABET_IPA, phone_ipa
 from emodiffusion.data.synth.features import pitch_hz
 from emodiffusion.data.synth.generate import SynthConfig, generate_corpus, plan_corpus
 from emodiffusion.data.synth.visemes import UnknownPhonemeError, phoneme_segments
+from emodiffusion.data.validate import corpus_summary
 
 TEXT = "Pay me now."
 EXPECTED = ["p", "ey", "m", "iy", "n", "aw"]  # the CMU / radio phones of TEXT, in order
@@ -105,9 +106,10 @@ def test_plan_gives_english_clips_to_each_engine_and_holds_voices_out():
     assert all(s.engine == "espeak" for s in specs if s.language != "en")
     per_engine = collections.Counter(s.engine for s in specs if s.language == "en")
     assert max(per_engine.values()) - min(per_engine.values()) <= 3, per_engine
+    held = {(v.engine, v.name) for v in engines.VOICES if v.held_out}
+    assert held == {("espeak", "m7"), ("espeak", "f4"), ("festival", "ked_diphone"), ("flite", "awb")}
     for split in SPLITS:
         used = {(s.engine, s.variant) for s in specs if s.split == split}
-        held = {(v.engine, v.name) for v in engines.VOICES if v.held_out}
         if split == "test":
             assert {("festival", "ked_diphone"), ("flite", "awb"), ("espeak", "m7")} <= used
             assert used - held, "test also has seen voices"
@@ -141,13 +143,18 @@ def test_mixed_corpus_records_engine_and_voice_and_is_reproducible(mixed, tmp_pa
     by_engine = collections.Counter(r.extra["engine"] for r in corpus)
     assert set(by_engine) == set(engines.ENGINES)
     for rec in corpus:
-        entry = next(v for v in engines.VOICES if (v.engine, v.name) == (rec.extra["engine"], rec.extra["voice"])
-                     or (v.engine == "espeak" == rec.extra["engine"] and rec.extra["voice"] == f"en+{v.name}"))
+        engine, voice = rec.extra["engine"], rec.extra["voice"]
+        if engine == "espeak":  # eSpeak's voice name as before: language+variant
+            assert rec.speaker == voice and voice.startswith("en+"), (rec.speaker, voice)
+            name = voice.split("+", 1)[1]
+        else:
+            assert rec.speaker == f"{engine}:{voice}"
+            name = voice
+        entry = next(v for v in engines.VOICES if (v.engine, v.name) == (engine, name))
         assert rec.extra["voice_held_out"] == entry.held_out and (not entry.held_out or rec.split == "test")
-        if rec.extra["engine"] != "espeak":
-            assert rec.speaker == f"{rec.extra['engine']}:{rec.extra['voice']}"
     meta = json.loads((root / "corpus.json").read_text())
     assert meta["generator"]["engines"] == list(engines.ENGINES)
+    assert corpus_summary(root)["engines"] == dict(sorted(by_engine.items()))
     again = tmp_path / "b"
     generate_corpus(again, config, workers=1)
     files = [p.relative_to(root) for p in sorted(root.rglob("*")) if p.is_file()]
