@@ -10,7 +10,7 @@ import typer
 
 
 def evaluate_command(
-    corpus: Path = typer.Option(..., "--corpus", help="corpus folder"),
+    corpus: Optional[Path] = typer.Option(None, "--corpus", help="corpus folder (needed unless --real-speech)"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="pipeline folder (default: the shipped one)"),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="evaluate a baseline instead: mean-face, or the stem of a "
                                            "saved baseline model (RUN/baselines/NAME/model, from python -m emodiffusion.models.baselines.train)"),
@@ -22,6 +22,10 @@ def evaluate_command(
     limit: Optional[int] = typer.Option(None, "--limit", help="only the first N clips of the split"),
     out: Path = typer.Option(Path("evaluation"), "--out", help="writes OUT.json and OUT.md"),
     force: bool = typer.Option(False, "--force", help="overwrite OUT.json / OUT.md"),
+    real_speech: Optional[Path] = typer.Option(None, "--real-speech", help="instead of the corpus metrics: the "
+                                               "real-speech lip-sync benchmark (docs/metrics.md) on this folder "
+                                               "(ljspeech/ and misc/jfk.flac; e.g. ../shared/data/real/speech)"),
+    temperature: Optional[float] = typer.Option(None, "--temperature", help="sampling temperature of the checkpoint"),
 ) -> None:
     """FBE, EBE, FDD, lip sync, jitter and emotion accuracy, with 95% intervals over seeds."""
     from emodiffusion import fileio
@@ -30,10 +34,13 @@ def evaluate_command(
     from emodiffusion.models.evaluator import EmotionEvaluator, train_evaluator
 
     json_path, md_path = out.with_suffix(".json"), out.with_suffix(".md")
+    if corpus is None and (real_speech is None or baseline == "mean-face"):
+        typer.echo("error: --corpus is needed (the corpus metrics and the mean-face baseline read it)", err=True)
+        raise typer.Exit(2)
     try:
         for p in (json_path, md_path):
             fileio.check_writable(p, force)
-        c = Corpus(corpus)
+        c = Corpus(corpus) if corpus is not None else None
     except (fileio.OutputExistsError, CorpusError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2)
@@ -63,6 +70,11 @@ def evaluate_command(
         predictor = EmoDiffusionPipeline.from_pretrained(checkpoint or DEFAULT_CHECKPOINT)
         if steps is not None:
             predictor.settings.steps = steps
+        if temperature is not None:
+            predictor.settings.temperature = temperature
+    if real_speech is not None:
+        _real_speech(predictor, real_speech, seeds, json_path, md_path, force)
+        return
     if evaluator is not None:
         judge = EmotionEvaluator.load(evaluator)
     else:
@@ -71,6 +83,28 @@ def evaluate_command(
     result = evaluate(predictor, c, split, seeds=list(range(seeds)), emotion_classifier=judge, limit=limit)
     table = format_markdown([result])
     fileio.write_json(json_path, result, overwrite=force)
+    fileio.write_text(md_path, table, overwrite=force)
+    typer.echo(table)
+    typer.echo(f"wrote {json_path} and {md_path}")
+
+
+def _real_speech(predictor, data: Path, seeds: int, json_path: Path, md_path: Path, force: bool) -> None:
+    """The real-speech lip-sync table of one predictor (seed 0 .. seeds-1, one row each)."""
+    from emodiffusion import fileio
+    from emodiffusion.lipsync import EXTRA_PRONUNCIATIONS, format_markdown, prepare, real_speech_clips, run_benchmark
+    from emodiffusion.phone_alignment import AlignmentCache
+
+    try:
+        clips = prepare(real_speech_clips(data), AlignmentCache(json_path.parent / "real_speech_alignments",
+                                                                EXTRA_PRONUNCIATIONS))
+    except (FileNotFoundError, ValueError) as exc:  # AlignmentError is a ValueError
+        typer.echo(f"error: --real-speech {data}: {exc}", err=True)
+        raise typer.Exit(2)
+    rows = [(f"{getattr(predictor, 'name', 'model')}, seed {s}", run_benchmark(predictor, clips, seed=s))
+            for s in range(seeds)]
+    table = format_markdown(rows)
+    fileio.write_json(json_path, {"data": str(data), "clips": [c.name for c in clips],
+                                  "rows": {label: r for label, r in rows}}, overwrite=force)
     fileio.write_text(md_path, table, overwrite=force)
     typer.echo(table)
     typer.echo(f"wrote {json_path} and {md_path}")
