@@ -195,6 +195,20 @@ def write_report(plan) -> Path:
     lines.append("")
     if DISCUSSION.exists():
         lines += ["## Discussion", "", DISCUSSION.read_text().strip(), ""]
-    fileio.write_text(plan.out, "\n".join(lines), overwrite=True)
+    fileio.write_text(plan.out, _keep_lipsync_section(plan.out, "\n".join(lines)), overwrite=True)
     fileio.write_json(work / "results.json", {"evals": evals, "done": done, "sessions": sessions}, overwrite=True)
     return plan.out
+
+
+def _keep_lipsync_section(path: Path, doc: str) -> str:
+    """The new report with the "Real speech: lip sync" section of the old file kept (its own command writes it)."""
+    from benchmarks.real_speech_lipsync import SECTION, replace_section
+
+    if not path.exists():
+        return doc
+    old = path.read_text().splitlines(keepends=True)
+    starts = [i for i, line in enumerate(old) if line.rstrip("\n") == SECTION]
+    if not starts:
+        return doc
+    end = next((k for k in range(starts[0] + 1, len(old)) if old[k].startswith("## ")), len(old))
+    return replace_section(doc, "".join(old[starts[0]:end]).rstrip("\n") + "\n")

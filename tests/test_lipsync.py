@@ -195,3 +195,19 @@ def test_evaluate_command_real_speech_on_one_clip(tmp_path):
     assert set(row) == set(L.CONDITIONS) and 0.0 <= row["clean"]["open_vs_closure"]["lag0"] <= 1.0
     assert (tmp_path / "res" / "real_speech_alignments" / "jfk.json").exists()
     assert "open vowels vs closures" in out.with_suffix(".md").read_text()
+
+
+def test_results_section_is_inserted_then_replaced_and_kept_by_the_main_report(tmp_path):
+    from benchmarks.real_speech_lipsync import SECTION, replace_section
+    from benchmarks.results_report import _keep_lipsync_section
+
+    doc = "# R\n\n## Table 2\nrows\n\n## Configurations\nconf\n"
+    once = replace_section(doc, f"{SECTION}\n\nfirst\n")
+    assert once == f"# R\n\n## Table 2\nrows\n\n{SECTION}\n\nfirst\n\n## Configurations\nconf\n"
+    twice = replace_section(once, f"{SECTION}\n\nsecond\n")
+    assert twice == once.replace("first", "second")
+    assert replace_section(replace_section(doc + f"{SECTION}\n\nold\n", f"{SECTION}\n\nnew\n"), f"{SECTION}\n\nnew\n") \
+        == doc + f"{SECTION}\n\nnew\n"
+    path = tmp_path / "results.md"
+    path.write_text(twice)
+    assert _keep_lipsync_section(path, doc) == twice  # the report's rewrite keeps the section
