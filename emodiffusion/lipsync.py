@@ -18,9 +18,9 @@ from scipy.stats import rankdata
 
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio
 from emodiffusion.blendshapes import channel_index
-from emodiffusion.metrics import speech_envelope
 from emodiffusion.phone_alignment import SILENCE_PHONE, Alignment, AlignmentCache
-from emodiffusion.pipeline import MODEL_FPS
+from emodiffusion.pipeline import speech_envelope
+from emodiffusion.timing import FPS as MODEL_FPS, samples_per_frame
 
 OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
 BILABIALS = ("P", "B", "M")
@@ -124,8 +124,8 @@ def contrast_values(seq: np.ndarray, contrast: Contrast) -> np.ndarray:
 
 
 def frame_loudness(audio: np.ndarray, frames: int) -> np.ndarray:
-    """RMS loudness of the 80 ms centred on each frame's time k / fps (metrics.speech_envelope)."""
-    return speech_envelope(audio, SAMPLE_RATE, MODEL_FPS, frames=frames)
+    """RMS loudness of the 80 ms centred on each frame's time k / fps (pipeline.speech_envelope)."""
+    return speech_envelope(audio, samples_per_frame(SAMPLE_RATE, MODEL_FPS), frames=frames)
 
 
 # ------------------------------------------------------------------------------------------
