@@ -20,6 +20,11 @@ class Animation:
     rotations: np.ndarray | None = None  # float32 [T, 9], blendshapes.LIVE_LINK_ROTATIONS order
     source_format: str = ""              # the file format it was read from ("" when generated)
     clamped: int = 0                     # generated values outside 0..1 that were brought into range
+    clamp_excess: float = 0.0            # how far the farthest of them was outside 0..1
+    # A Live Link Face take's own timecodes ("hh:mm:ss:ff.fff", one per frame) and their frame
+    # rate (60 for the takes that step by 2 at 30 samples a second): written back unchanged.
+    timecodes: tuple[str, ...] | None = None
+    timecode_fps: float | None = None
 
     names = MODEL_51                     # the channel order of ``values`` (fixed)
 

@@ -2,7 +2,8 @@
 
 A predictor is anything with ``predict(audio, frames, *, record, seed) -> [frames, 51]``: the
 EmoDiffusion pipeline, each baseline, the mean face. Stochastic predictors are run once per seed;
-the table gives the mean and a Student-t 95% half-width over seeds.
+the table gives the mean and a Student-t 95% half-width over seeds (emotion accuracy, a proportion:
+the Wilson 95% interval over every clip of every seed, in brackets).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: S
         raise ValueError(f"{corpus.root}: split {split!r} has no clips")
     gts = [corpus.load_blendshapes(r) for r in records]
     audios = [corpus.load_audio(r) for r in records]
-    per_seed, features = [], []
+    per_seed, features, tally = [], [], [0, 0]
     t0 = time.perf_counter()
     for seed in seeds:
         preds = [np.asarray(predictor.predict(a, g.shape[0], record=r, seed=seed), np.float32)
@@ -58,10 +59,15 @@ def evaluate(predictor: Predictor, corpus: Corpus, split: str = "test", seeds: S
         closed = [s["silence_closed"] for s in sync if np.isfinite(s["silence_closed"])]
         row["silence_closed"] = float(np.mean(closed)) if closed else float("nan")  # no silence at all
         if emotion_classifier is not None:
-            row["emotion_acc"] = emotion_accuracy(emotion_classifier, preds, records)
+            hits, n = emotion_hits(emotion_classifier, preds, records)
+            row["emotion_acc"] = hits / n if n else float("nan")
+            tally = [tally[0] + hits, tally[1] + n]
         per_seed.append(row)
         features.append(np.stack([M.motion_features(p) for p in preds]))
     summary = {k: M.mean_interval([r[k] for r in per_seed]) for k in per_seed[0]}
+    if "emotion_acc" in summary:   # a proportion: Wilson interval over every clip of every seed
+        low, high = M.proportion_interval(*tally)
+        summary["emotion_acc"].update(low=low, high=high, trials=tally[1])
     spread = one_to_many(features, [M.motion_features(g) for g in gts])
     return {
         "predictor": getattr(predictor, "name", type(predictor).__name__),
@@ -85,8 +91,8 @@ def one_to_many(features: list[np.ndarray], gt_features: list[np.ndarray]) -> di
     return out
 
 
-def emotion_accuracy(classifier, preds: list[np.ndarray], records: list[ClipRecord]) -> float:
-    """Share of labelled clips whose generated upper face the evaluator classifies correctly."""
+def emotion_hits(classifier, preds: list[np.ndarray], records: list[ClipRecord]) -> tuple[int, int]:
+    """(clips the evaluator classifies correctly, labelled clips) for the generated upper faces."""
     from emodiffusion.emotions import EMOTIONS
 
     hits, n = 0, 0
@@ -95,7 +101,7 @@ def emotion_accuracy(classifier, preds: list[np.ndarray], records: list[ClipReco
             continue
         hits += int(classifier.classify(p) == EMOTIONS.index(r.emotion))
         n += 1
-    return hits / n if n else float("nan")
+    return hits, n
 
 
 def format_markdown(results: list[dict]) -> str:
@@ -114,6 +120,9 @@ def format_markdown(results: list[dict]) -> str:
             s = r["summary"][key]
             m = s["mean"] / scale
             ci = s["ci95"] / scale if s["n"] > 1 and np.isfinite(s["ci95"]) else None
+            if "low" in s and np.isfinite(s["low"]):   # a proportion's interval, inside 0..1
+                cells.append(f"{m:.3f} [{s['low']:.2f}, {s['high']:.2f}]")
+                continue
             cells.append(f"{m:.3f}" + (f" ± {ci:.3f}" if ci is not None else ""))
         sp = r.get("spread", {})
         cells += [f"{sp[k]:.3f}" if np.isfinite(sp.get(k, float("nan"))) else "n/a" for k in SPREAD_COLUMNS] if spread else []

@@ -19,7 +19,7 @@ class OutputExistsError(FileExistsError):
 def check_writable(path: str | os.PathLike, overwrite: bool) -> Path:
     path = Path(path)
     if path.exists() and not overwrite:
-        raise OutputExistsError(f"{path}: already exists (pass overwrite / --force to replace it)")
+        raise OutputExistsError(f"{path}: already exists; pass --force to replace it")
     return path
 
 

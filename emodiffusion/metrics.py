@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import math
+
 import numpy as np
 
 from emodiffusion.blendshapes import BROW_NAMES, DEFAULT_REGIONS, MODEL_51, FaceRegions, channel_index
@@ -193,6 +195,20 @@ def mean_interval(values: Sequence[float], confidence: float = 0.95) -> dict:
 
     half = t.ppf(0.5 + confidence / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
     return {"mean": float(v.mean()), "ci95": float(half), "n": int(v.size)}
+
+
+def proportion_interval(hits: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion hits / n: always inside 0..1, sensible at 0 and n
+    (a mean +- t half-width over few seeds is not: it gave 0.250 +- 3.177)."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    from scipy.stats import norm
+
+    z = norm.ppf(0.5 + confidence / 2)
+    p = hits / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def evaluate_sequences(preds, gts, regions: FaceRegions = DEFAULT_REGIONS, fps: float = 25.0) -> dict:

@@ -115,7 +115,10 @@ class EmoDiffusionPipeline:
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
-                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
+                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
+                 sampled_blinks: bool = False) -> Animation:
+        """``sampled_blinks``: for a central animation (temperature 0 or average > 1), whose eyelids
+        average the blinks away, take the eyeBlink channels from a temperature-1 draw (same seed)."""
         audio = self.load(source, sample_rate, max_duration=max_duration)
         hop = int(SAMPLE_RATE / MODEL_FPS)
         frames = max(1, int(round(len(audio) / hop)))
@@ -162,10 +165,17 @@ class EmoDiffusionPipeline:
         # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
         # is kept on the result (and printed by the CLI) so nothing is hidden.
         clamped = int(np.count_nonzero((values < 0.0) | (values > 1.0)))
+        excess = float(max(0.0, -values.min(), values.max() - 1.0))
         values = np.clip(values, 0.0, 1.0)
+        t = s.temperature if temperature is None else temperature
+        if sampled_blinks and (t == 0 or (s.average if average is None else average) > 1):
+            blinks = [MODEL_51.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
+            draw = self(audio, SAMPLE_RATE, steps=steps, seed=seed, emotion=emotion, intensity=intensity,
+                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None)
+            values[:, blinks] = draw.values[:, blinks]
         if fps != MODEL_FPS:
             values = resample_linear(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
-        return Animation(values.astype(np.float32), float(fps), clamped=clamped)
+        return Animation(values.astype(np.float32), float(fps), clamped=clamped, clamp_excess=excess)
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"

@@ -140,8 +140,8 @@ def test_evaluate_command_on_a_saved_baseline(corpus, tmp_path):
     stem = tmp_path / "run" / "baselines" / "faceformer" / "model"
     out = tmp_path / "eval"
     r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(stem), "--seeds", "1",
-                                 "--window", "20", "--out", str(out)])
+                                 "--window", "20", "--output", str(out)])
     assert r.exit_code == 0, r.output
     assert json.loads(out.with_suffix(".json").read_text())["predictor"] == "faceformer"
-    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(tmp_path / "nope"), "--out", str(out) + "2"])
+    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(tmp_path / "nope"), "--output", str(out) + "2"])
     assert r.exit_code != 0 and "nope.json: not found" in r.output

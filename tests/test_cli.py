@@ -43,7 +43,7 @@ def test_evaluate_mean_face_writes_json_and_markdown(tmp_path):
     root = make_tiny_corpus(tmp_path / "c", n_clips=12)
     out = tmp_path / "eval"
     args = ["evaluate", "--corpus", str(root), "--baseline", "mean-face", "--split", "train", "--seeds", "1",
-            "--out", str(out)]
+            "--output", str(out)]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     res = json.loads(out.with_suffix(".json").read_text())

@@ -93,8 +93,7 @@ def test_npy_and_npz(tmp_path):
 def test_format_registry_and_suffixes():
     assert set(FORMATS) == {"arkit-json", "audio2face-json", "npy", "npz", "livelinkface-csv", "glb"}
     assert format_for_path("x.CSV") == "livelinkface-csv" and format_for_path("x.glb") == "glb"
-    with pytest.raises(ExportError, match="arkit-json or audio2face-json"):
-        format_for_path("x.json")
+    assert format_for_path("x.json") == "arkit-json"     # the project's own; a2f by --format
     with pytest.raises(ExportError, match="cannot tell the format"):
         format_for_path("x.fbx")
 
@@ -174,8 +173,10 @@ def test_resample_linear_hits_the_grid():
 
 
 def _cli():
+    from emodiffusion.cli.common import guard
+
     app = typer.Typer()
-    app.command()(export_command)
+    app.command()(guard(export_command))   # with the error boundary every command gets
     return app
 
 
@@ -192,7 +193,7 @@ def test_cli_converts_npy_to_every_format(tmp_path):
     np.testing.assert_allclose(back.values, values, atol=1e-6)
     # An existing output is refused without --force, replaced with it.
     res = runner.invoke(_cli(), [str(tmp_path / "clip.npy"), "-f", "npz", "-o", str(tmp_path / "c.npz")])
-    assert res.exit_code == 1 and "already exists" in res.output
+    assert res.exit_code == 2 and "already exists; pass --force" in res.output
     res = runner.invoke(_cli(), [str(tmp_path / "clip.npy"), "-f", "npz", "-o", str(tmp_path / "c.npz"), "--force"])
     assert res.exit_code == 0
 
@@ -201,9 +202,9 @@ def test_cli_errors_are_clear(tmp_path):
     np.save(tmp_path / "wide.npy", np.zeros((5, 52), np.float32))
     runner = CliRunner()
     res = runner.invoke(_cli(), [str(tmp_path / "wide.npy"), "-o", str(tmp_path / "x.csv")])
-    assert res.exit_code == 1 and "wide.npy" in res.output and "51" in res.output
+    assert res.exit_code == 2 and "wide.npy" in res.output and "51" in res.output
     np.save(tmp_path / "ok.npy", np.zeros((5, 51), np.float32))
-    res = runner.invoke(_cli(), [str(tmp_path / "ok.npy"), "-o", str(tmp_path / "x.json")])
-    assert res.exit_code == 1 and "--format" in res.output
+    res = runner.invoke(_cli(), [str(tmp_path / "ok.npy"), "-o", str(tmp_path / "x.fbx")])
+    assert res.exit_code == 2 and "--format" in res.output
     res = runner.invoke(_cli(), [str(tmp_path / "ok.npy"), "-o", str(tmp_path / "x.npy"), "--head", "h.glb"])
-    assert res.exit_code == 1 and "--head applies to --format glb only" in res.output
+    assert res.exit_code == 2 and "--head applies to --format glb only" in res.output

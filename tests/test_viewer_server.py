@@ -196,10 +196,10 @@ def test_npy_and_livelinkface_csv_are_converted_to_arkit_json(tmp_path):
 
     export.export_animation(values, 25, tmp_path / "take.csv")  # Live Link Face CSV at 60 fps
     doc = json.loads(load_animation(tmp_path / "take.csv").data)
-    assert doc["fps"] == 25 and len(doc["frames"]) == len(values)
-    smooth = [MODEL_51.index("jawOpen"), MODEL_51.index("browInnerUp")]  # the blink steps blur at 60 fps
-    # (the last frame lies past the last 60 fps sample, so it is held, not interpolated)
-    np.testing.assert_allclose(np.asarray(doc["frames"])[:-1, smooth], values[:-1, smooth], atol=2e-3)
+    assert doc["fps"] == 60 and len(doc["frames"]) == 239   # at the CSV's own rate, not squeezed to 25
+    smooth = [MODEL_51.index("jawOpen"), MODEL_51.index("browInnerUp")]
+    at25 = np.asarray(doc["frames"])[::12][:, smooth]        # every 12th 60 fps frame falls on a 25 fps one
+    np.testing.assert_allclose(at25, values[::5][:len(at25), smooth], atol=2e-3)
 
     np.save(tmp_path / "wrong.npy", values[:, :40], allow_pickle=False)
     with pytest.raises(ViewerInputError, match=r"wrong.npy.*\(100, 40\)"):
@@ -216,8 +216,8 @@ def test_beat_and_audio2face_json_are_converted(tmp_path):
     (tmp_path / "beat.json").write_text(json.dumps(beat))
     served = load_animation(tmp_path / "beat.json")
     doc = json.loads(served.data)
-    assert doc["fps"] == 25 and len(doc["frames"]) == 51 and "BEAT JSON (60 fps)" in served.note
-    np.testing.assert_allclose(np.asarray(doc["frames"])[:, jaw], np.arange(51) / 25 / 2.0, atol=1e-5)
+    assert doc["fps"] == 60 and len(doc["frames"]) == 121 and "BEAT JSON (60 fps)" in served.note
+    np.testing.assert_allclose(np.asarray(doc["frames"])[:, jaw], t / 2.0, atol=1e-5)
 
     export.export_animation(curves_a().astype(np.float32), 25, tmp_path / "a2f.json", format="audio2face-json")
     served = load_animation(tmp_path / "a2f.json")
@@ -250,7 +250,7 @@ def test_view_command_reports_bad_input(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"names": ["jawOpen"], "fps": 25, "frames": [[0.1, 0.2]]}))
     result = CliRunner().invoke(app, ["view", str(bad), "--no-browser", "--port", "0"])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert "frames[0] has 2 values" in result.output and str(bad) in result.output
 
 

@@ -1,4 +1,9 @@
-"""The ``emodiffusion`` command line. Each command group lives in its own module here."""
+"""The ``emodiffusion`` command line. Each command group lives in its own module here.
+
+Options shared by the commands (``-o/--output``, ``--format``, ``--force``, ``--fps``,
+``--in-fps``) and the error boundary live in ``cli/common.py``; ``guard_all`` below wraps every
+registered command, so a user's mistake anywhere prints one line and exits 2.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import typer
 from emodiffusion.cli import animate, corpus, corpus_import, evaluate, synth
 from emodiffusion.cli import export, render
 from emodiffusion.cli import view
+from emodiffusion.cli.common import guard_all
 from emodiffusion.train.cli import train_command
 
 app = typer.Typer(
@@ -24,6 +30,7 @@ app.command("export")(export.export_command)
 app.command("render")(render.render_command)
 app.command("view")(view.view_command)
 app.command("train")(train_command)
+guard_all(app)   # last: after every command is registered
 
 
 def main() -> None:

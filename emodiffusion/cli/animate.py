@@ -2,86 +2,120 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
+from emodiffusion.cli.common import Force, FormatOpt, Output, OutFps, format_name
+from emodiffusion.emotions import EMOTIONS
+
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "default"
-
-FORMAT_SUFFIX = {"csv": ".csv", "npy": ".npy", "json": ".json", "npz": ".npz", "glb": ".glb", "a2f": ".json"}
-FORMAT_NAME = {"csv": "livelinkface-csv", "npy": "npy", "json": "arkit-json", "npz": "npz", "glb": "glb",
-               "a2f": "audio2face-json"}
+DEFAULT_FORMAT = "livelinkface-csv"
+#: A generated value this far outside 0..1 is one a rig shows; nearer ones are clamped quietly
+#: (measured on the shipped checkpoint: docs/exports.md, "Clamping").
+CLAMP_NOTE_BEYOND = 0.05
 
 
 def output_paths(inputs: list[Path], out: Path, fmt: str) -> list[Path]:
-    """One output per input: OUT itself for a single input with a file suffix, else OUT/<stem><ext>."""
-    suffix = FORMAT_SUFFIX[fmt]
+    """One output per input: OUT itself for a single input with a file suffix, else OUT/<stem><ext>.
+
+    Inputs that share a stem (es.wav, es.mp3) keep their suffix in the name (es_wav.csv, es_mp3.csv)."""
+    from emodiffusion.export.files import FORMATS
+
+    suffix = FORMATS[fmt].suffixes[0]
     if len(inputs) == 1 and out.suffix:
         return [out]
     stems = [p.stem for p in inputs]
-    dupes = {s for s in stems if stems.count(s) > 1}
+    names = [f"{p.stem}_{p.suffix.lstrip('.').lower()}" if stems.count(p.stem) > 1 else p.stem for p in inputs]
+    dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise typer.BadParameter(f"inputs share the name(s) {', '.join(sorted(dupes))}; "
-                                 "animate them in separate runs or rename them", param_hint="AUDIO")
-    return [out / f"{s}{suffix}" for s in stems]
+        raise typer.BadParameter(f"inputs share the name(s) {', '.join(dupes)} (same name and type in different "
+                                 "folders); animate them in separate runs or rename them", param_hint="AUDIO")
+    return [out / f"{n}{suffix}" for n in names]
+
+
+def _check_fps(fps: float | None, fmt: str) -> None:
+    if fps is None:
+        return
+    if not (math.isfinite(fps) and fps > 0):
+        raise typer.BadParameter(f"must be a positive number of frames a second, got {fps:g}", param_hint="--fps")
+    if fmt == "livelinkface-csv" and fps != round(fps):
+        raise typer.BadParameter(f"a Live Link Face CSV needs a whole number of frames a second (60 or 30 as the "
+                                 f"app records), got {fps:g}", param_hint="--fps")
 
 
 def animate_command(
     audio: List[Path] = typer.Argument(..., help="speech files (WAV, FLAC, MP3, MOV/MP4 audio tracks; any rate, mono or stereo)"),
-    out: Path = typer.Option(..., "-o", "--out", help="output file (one input) or folder"),
+    output: Output = ...,
+    fmt: FormatOpt = None,
+    fps: OutFps = None,
     checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder (default: the shipped one)"),
-    fmt: str = typer.Option("csv", "--format", help="csv (Live Link Face), npy, npz, json (ARKit JSON), a2f (Audio2Face JSON), glb"),
-    fps: Optional[float] = typer.Option(None, "--fps", help="25, 30 or 60 (default: 25; Live Link Face CSV: 60)"),
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps (default from the checkpoint: 50)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
-    temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), 0 one central animation"),
-    average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central animation (lowest error, blinks blurred)"),
-    emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion (needs an emotion-conditioned checkpoint)"),
+    temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), "
+                                                "0 one central animation (its blinks come from a sampled draw)"),
+    average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central "
+                                          "animation (lowest error; its blinks come from a sampled draw)"),
+    emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion, one of: " + ", ".join(EMOTIONS)
+                                          + " (needs an emotion-conditioned checkpoint)"),
     intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
+    track_path: Optional[str] = typer.Option(None, "--track-path", help="audio2face-json only: the audio file named "
+                                             "in trackPath (default: the input)"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
-    force: bool = typer.Option(False, "--force", help="overwrite existing outputs"),
+    force: Force = False,
+    skip_existing: bool = typer.Option(False, "--skip-existing", help="leave inputs whose output exists alone "
+                                       "(and animate the rest)"),
 ) -> None:
-    """Animate speech: per-frame ARKit blendshapes, mouth in sync, emotion read from the voice."""
-    from emodiffusion import fileio
+    """Animate speech: per-frame ARKit blendshapes, mouth in sync, emotion read from the voice.
+
+    The format comes from --format or the output's suffix (Live Link Face CSV at 60 fps for a folder)."""
     from emodiffusion.audio.loading import AudioError
-    from emodiffusion.export.files import export_animation
+    from emodiffusion.export.files import write_animation
     from emodiffusion.pipeline import EmoDiffusionPipeline
 
-    if fmt not in FORMAT_SUFFIX:
-        raise typer.BadParameter(f"unknown format {fmt!r}; use one of {', '.join(FORMAT_SUFFIX)}", param_hint="--format")
-    if fps is not None and fps not in (25, 30, 60):
-        raise typer.BadParameter(f"fps must be 25, 30 or 60, got {fps:g}", param_hint="--fps")
+    name = format_name(fmt, output) if fmt is not None or (len(audio) == 1 and output.suffix) else DEFAULT_FORMAT
+    _check_fps(fps, name)
     if steps is not None and steps < 1:
         raise typer.BadParameter("steps must be >= 1", param_hint="--steps")
     if average is not None and average < 1:
         raise typer.BadParameter("average must be >= 1", param_hint="--average")
-    targets = output_paths(audio, out, fmt)
-    for t in targets:  # refuse before spending any time on generation
-        try:
-            fileio.check_writable(t, force)
-        except fileio.OutputExistsError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+    if track_path is not None and name != "audio2face-json":
+        raise typer.BadParameter(f"applies to --format audio2face-json (a2f) only, not {name}", param_hint="--track-path")
+    if force and skip_existing:
+        raise typer.BadParameter("--force replaces existing outputs, --skip-existing keeps them: pick one",
+                                 param_hint="--skip-existing")
+    jobs = list(zip(audio, output_paths(audio, output, name)))
+    existing = [dst for _, dst in jobs if dst.exists()]
+    if existing and not (force or skip_existing):   # refuse before spending any time on generation
+        raise FileExistsError(f"{existing[0]}: already exists ({len(existing)} output(s) in all); pass --force "
+                              "to replace or --skip-existing to keep them")
+    for src, dst in jobs:
+        if skip_existing and dst.exists():
+            typer.echo(f"{src}: skipped, {dst} exists")
+    jobs = [(s, d) for s, d in jobs if not (skip_existing and d.exists())]
+    if not jobs:
+        return
     try:
         pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
     except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: cannot load the checkpoint: {exc}", err=True)
-        raise typer.Exit(2)
+        raise ValueError(f"cannot load the checkpoint {checkpoint}: {exc}") from None
     failures = 0
-    for src, dst in zip(audio, targets):
+    for src, dst in jobs:
         try:
             anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
-                        temperature=temperature, average=average)
+                        temperature=temperature, average=average, sampled_blinks=True)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1
             continue
-        out_fps = fps if fps is not None else (60.0 if fmt == "csv" else anim.fps)
-        res = export_animation(anim.values, anim.fps, dst, FORMAT_NAME[fmt], overwrite=force, out_fps=out_fps)
+        opts = {"track_path": track_path if track_path is not None else str(src)} if name == "audio2face-json" else {}
+        res = write_animation(anim, dst, name, overwrite=force, out_fps=fps, **opts)
         typer.echo(f"{src} -> {res.path} ({res.frames} frames at {res.fps:g} fps, {anim.duration:.2f} s)")
-        if anim.clamped:
-            typer.echo(f"  note: {anim.clamped} model output value(s) outside 0..1 were clamped into range")
+        if anim.clamp_excess > CLAMP_NOTE_BEYOND:
+            typer.echo(f"  note: model output up to {anim.clamp_excess:.2f} outside 0..1 was clamped into range "
+                       f"({anim.clamped} value(s) outside; a rig shows a difference above {CLAMP_NOTE_BEYOND:g})")
     if failures:
         raise typer.Exit(1)

@@ -18,8 +18,9 @@ from emodiffusion.fileio import OutputExistsError
 app = typer.Typer(help="Import real captures into a corpus folder.", no_args_is_help=True)
 
 Inputs = Annotated[list[Path], typer.Argument(help="capture files, or folders searched recursively", show_default=False)]
-Out = Annotated[Path, typer.Option("-o", "--out", help="corpus folder to write", show_default=False)]
-Fps = Annotated[Optional[float], typer.Option(help="source frame rate, overriding the detected or stated one")]
+Out = Annotated[Path, typer.Option("-o", "--output", help="corpus folder to write", show_default=False)]
+Fps = Annotated[Optional[float], typer.Option("--in-fps", help="the captures' frame rate, overriding the detected "
+                                                               "or stated one (the corpus is always 25 fps)")]
 Emotion = Annotated[Optional[str], typer.Option(help="emotion of every clip (or of files --emotion-map misses)")]
 EmotionMap = Annotated[Optional[str], typer.Option(
     help="slate / folder / file stem -> emotion: 'Angry=angry,Fearful=scared' or a JSON file")]
@@ -46,7 +47,7 @@ def _run(fmt: str, inputs, out, *, fps, emotion, emotion_map, split, speaker, la
             audio=audio, audio_offset=audio_offset, fps=fps, order=order)
         import_captures(fmt, inputs, out, opts, force=force, dry_run=dry_run, echo=typer.echo)
     except (*INPUT_ERRORS, OutputExistsError, ValueError) as exc:  # ValueError: a bad option value
-        typer.echo(f"error: {exc}", err=True)
+        typer.echo(f"error: {exc}", err=True)   # exit 1 (not the boundary's 2): the importers' documented code
         raise typer.Exit(1) from None
 
 

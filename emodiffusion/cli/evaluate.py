@@ -8,6 +8,8 @@ from typing import Optional
 
 import typer
 
+from emodiffusion.cli.common import Force
+
 
 def evaluate_command(
     corpus: Path = typer.Option(..., "--corpus", help="corpus folder"),
@@ -20,41 +22,31 @@ def evaluate_command(
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps"),
     evaluator: Optional[Path] = typer.Option(None, "--evaluator", help="emotion evaluator checkpoint; trained on the corpus's train split when absent"),
     limit: Optional[int] = typer.Option(None, "--limit", help="only the first N clips of the split"),
-    out: Path = typer.Option(Path("evaluation"), "--out", help="writes OUT.json and OUT.md"),
-    force: bool = typer.Option(False, "--force", help="overwrite OUT.json / OUT.md"),
+    output: Path = typer.Option(Path("evaluation"), "-o", "--output", help="writes OUTPUT.json and OUTPUT.md"),
+    force: Force = False,
 ) -> None:
     """FBE, EBE, FDD, lip sync, jitter and emotion accuracy, with 95% intervals over seeds."""
     from emodiffusion import fileio
-    from emodiffusion.data.corpus import Corpus, CorpusError
+    from emodiffusion.data.corpus import Corpus
     from emodiffusion.evaluate import evaluate, format_markdown
     from emodiffusion.models.evaluator import EmotionEvaluator, train_evaluator
 
-    json_path, md_path = out.with_suffix(".json"), out.with_suffix(".md")
-    try:
-        for p in (json_path, md_path):
-            fileio.check_writable(p, force)
-        c = Corpus(corpus)
-    except (fileio.OutputExistsError, CorpusError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2)
+    json_path, md_path = output.with_suffix(".json"), output.with_suffix(".md")
+    for p in (json_path, md_path):
+        fileio.check_writable(p, force)
+    c = Corpus(corpus)
     if baseline == "mean-face":
         from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 
         predictor = MeanFaceBaseline.fit(c)
     elif baseline is not None:
-        from emodiffusion.checkpoint import CheckpointError
         from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
         from emodiffusion.windowing import default_overlap
 
         if not Path(baseline + ".json").exists():
-            typer.echo(f"error: --baseline {baseline}.json: not found; expected mean-face or the stem of a saved "
-                       "baseline (RUN/baselines/NAME/model)", err=True)
-            raise typer.Exit(2)
-        try:
-            net = load_baseline(baseline)
-        except CheckpointError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2)
+            raise FileNotFoundError(f"--baseline {baseline}.json: not found; expected mean-face or the stem of a "
+                                    "saved baseline (RUN/baselines/NAME/model)")
+        net = load_baseline(baseline)
         predictor = BaselinePredictor(net, steps=steps, window=window, overlap=default_overlap(window))
     else:
         from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
@@ -66,6 +58,9 @@ def evaluate_command(
     if evaluator is not None:
         judge = EmotionEvaluator.load(evaluator)
     else:
+        if not any(r.emotion for r in c.split("train")):
+            raise ValueError(f"{corpus}: the train split has no clips with an emotion label, so no emotion "
+                             "evaluator can be trained on it; pass --evaluator CHECKPOINT")
         typer.echo("training the emotion evaluator on the ground truth of the train split ...", err=True)
         judge = train_evaluator(c)
     result = evaluate(predictor, c, split, seeds=list(range(seeds)), emotion_classifier=judge, limit=limit)

@@ -8,8 +8,11 @@ from typing import Annotated, Optional
 
 import typer
 
+from emodiffusion.cli.common import InFps
+
 AnimationArg = Annotated[Optional[Path], typer.Argument(
-    help="animation: ARKit JSON, .glb, .npy (T x 51), .npz, Live Link Face CSV, Audio2Face or BEAT JSON",
+    help="animation: any file the project writes (ARKit or Audio2Face JSON, .glb, .npy T x 51, .npz, "
+         "Live Link Face CSV) or BEAT JSON; shown at its own frame rate",
     show_default=False)]
 Audio = Annotated[Optional[Path], typer.Option("--audio", help="audio to play with it (drives the animation's clock)",
                                                 show_default=False)]
@@ -20,25 +23,21 @@ Head = Annotated[Optional[Path], typer.Option(
     show_default=False)]
 Port = Annotated[int, typer.Option("--port", help="port on 127.0.0.1 (0 picks a free one)")]
 NoBrowser = Annotated[bool, typer.Option("--no-browser", help="only print the address; do not open a browser")]
-Fps = Annotated[float, typer.Option("--fps", help="frame rate of .npy input (other formats carry their own)")]
 
 
 def view_command(animation: AnimationArg = None, audio: Audio = None, compare: Compare = None,
-                 head: Head = None, port: Port = 8765, no_browser: NoBrowser = False, fps: Fps = 25.0) -> None:
+                 head: Head = None, port: Port = 8765, no_browser: NoBrowser = False, in_fps: InFps = None) -> None:
     """Open the web viewer: an animation on a 3D head, in sync with its audio.
 
     Serves a page on 127.0.0.1 to play, pause and scrub the face with the audio, switch channels
     on and off, plot their curves and compare two animations side by side (docs/viewer.md).
     Files can also be opened in the page itself.
     """
-    from emodiffusion.serve import ViewerHTTPServer, ViewerInputError, ViewerSession, ViewerSetupError
+    from emodiffusion.serve import ViewerHTTPServer, ViewerSession
 
-    try:
-        session = ViewerSession.from_paths(animation, compare=compare, audio=audio, head=head, npy_fps=fps)
-        server = ViewerHTTPServer(session, port=port)
-    except (ViewerInputError, ViewerSetupError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
+    session = ViewerSession.from_paths(animation, compare=compare, audio=audio, head=head,
+                                       npy_fps=25.0 if in_fps is None else in_fps)
+    server = ViewerHTTPServer(session, port=port)
     for served in (session.animation, session.compare, session.audio):
         if served is not None and served.note:
             typer.echo(f"{served.path}: {served.note}", err=True)

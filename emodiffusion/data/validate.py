@@ -184,7 +184,8 @@ def corpus_summary(root: str | Path) -> dict:
             count += bs.shape[0]
 
     def counts(key) -> dict:
-        return dict(sorted(Counter(str(key(r)) for r in recs).items()))
+        # a field nobody filled in is "unlabelled", not the Python word None
+        return dict(sorted(Counter("unlabelled" if key(r) is None else str(key(r)) for r in recs).items()))
 
     return {
         "root": str(corpus.root),

@@ -9,9 +9,10 @@ See docs/exports.md for every format.
 """
 
 from emodiffusion.export.files import (
-    FORMATS, Animation, ExportError, ExportResult, export_animation, format_for_path, read_animation,
-    resample_linear,
+    FORMATS, Animation, ExportError, ExportResult, export_animation, format_for_path, resample_linear,
+    write_animation,
 )
+from emodiffusion.export.readers import read_animation
 
 __all__ = ["FORMATS", "Animation", "ExportError", "ExportResult", "export_animation", "format_for_path",
-           "read_animation", "resample_linear"]
+           "read_animation", "resample_linear", "write_animation"]

@@ -1,4 +1,5 @@
-"""Blendshape animation files: the format registry, the JSON and NumPy writers, and readers.
+"""Blendshape animation files: the format registry and the JSON and NumPy writers (readers:
+``export/readers.py``).
 
 Every writer takes the model's 51 channels (``blendshapes.MODEL_51`` order, float32 [T, 51])
 at ``fps`` frames a second, writes atomically through ``emodiffusion.fileio`` and refuses to
@@ -8,7 +9,6 @@ replace an existing file unless ``overwrite``.
 from __future__ import annotations
 
 import importlib
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,13 +111,17 @@ def _rounded(a: np.ndarray) -> list:
     return (np.round(a.astype(np.float64), JSON_DECIMALS) + 0.0).tolist()   # + 0.0: no "-0.0"
 
 
-def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False) -> list[str]:
-    """{"format", "version", "fps", "names" (51 camelCase), "frames" [[51 weights], ...]}."""
+def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False, timecodes=None,
+                     timecode_fps=None) -> list[str]:
+    """{"format", "version", "fps", "names" (51 camelCase), "frames" [[51 weights], ...]}, and
+    optionally "rotations" and a take's "timecodes" (with "timecodeFps")."""
     doc = {"format": ARKIT_JSON_FORMAT, "version": 1, "fps": float(fps), "names": list(MODEL_51),
            "numFrames": len(values), "frames": _rounded(values)}
     if rotations is not None:
         doc["rotationNames"] = list(LIVE_LINK_ROTATIONS)
         doc["rotations"] = _rounded(rotations)
+    if timecodes is not None:
+        doc["timecodes"], doc["timecodeFps"] = list(timecodes), float(timecode_fps)
     fileio.write_json(path, doc, overwrite=overwrite, indent=None)
     return []
 
@@ -142,11 +146,13 @@ def write_npy(path, values, fps, *, rotations=None, overwrite=False) -> list[str
     return notes
 
 
-def write_npz(path, values, fps, *, rotations=None, overwrite=False) -> list[str]:
+def write_npz(path, values, fps, *, rotations=None, overwrite=False, timecodes=None, timecode_fps=None) -> list[str]:
     arrays = {"values": values.astype(np.float32), "names": np.array(MODEL_51), "fps": np.float64(fps)}
     if rotations is not None:
         arrays["rotations"] = rotations.astype(np.float32)
         arrays["rotation_names"] = np.array(LIVE_LINK_ROTATIONS)
+    if timecodes is not None:
+        arrays["timecodes"], arrays["timecode_fps"] = np.array(timecodes), np.float64(timecode_fps)
     with fileio.atomic_path(path, overwrite=overwrite) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
@@ -164,19 +170,22 @@ class FormatSpec:
     writer: str                      # "module:function", imported when used
     description: str
     options: tuple[str, ...] = ()    # extra keyword options the writer takes
-    default_fps: float | None = None  # a fixed output rate (None: keep the input's)
-    allowed_fps: tuple[float, ...] = ()
+    default_fps: float | None = None  # the rate written when the input's is not in native_fps
+    native_fps: tuple[float, ...] = ()  # rates kept as they are (empty: any)
+    timecodes: bool = False          # stores a take's timecodes
 
 
 FORMATS: dict[str, FormatSpec] = {f.name: f for f in (
-    FormatSpec("arkit-json", (".json",), f"{__name__}:write_arkit_json", "ARKit JSON: names, fps, frames"),
+    FormatSpec("arkit-json", (".json",), f"{__name__}:write_arkit_json", "ARKit JSON: names, fps, frames",
+               timecodes=True),
     FormatSpec("audio2face-json", (".json",), f"{__name__}:write_audio2face_json",
                "NVIDIA Audio2Face blendshape JSON (weightMat[frame][pose])", options=("track_path",)),
     FormatSpec("npy", (".npy",), f"{__name__}:write_npy", "NumPy .npy, frames x 51 (model51 order)"),
-    FormatSpec("npz", (".npz",), f"{__name__}:write_npz", "NumPy .npz: values, names, fps (+ rotations)"),
+    FormatSpec("npz", (".npz",), f"{__name__}:write_npz", "NumPy .npz: values, names, fps (+ rotations)",
+               timecodes=True),
     FormatSpec("livelinkface-csv", (".csv",), "emodiffusion.export.livelinkface_csv:write_livelinkface_csv",
                "Live Link Face CSV as the iPhone app writes it", options=("timecode_start",),
-               default_fps=60.0, allowed_fps=(30.0, 60.0)),
+               default_fps=60.0, native_fps=(30.0, 60.0), timecodes=True),
     FormatSpec("glb", (".glb",), "emodiffusion.export.gltf:write_glb",
                "glTF 2.0 binary: the built-in head, or your own head (--head) animated by morph-target weights",
                options=("head",)),
@@ -184,25 +193,27 @@ FORMATS: dict[str, FormatSpec] = {f.name: f for f in (
 
 
 def format_for_path(path) -> str:
-    """The format implied by a file name's suffix; .json is ambiguous and must be named."""
+    """The format implied by a file name's suffix: .json is the project's ARKit JSON unless
+    ``--format audio2face-json`` (a2f) says otherwise."""
     suffix = Path(path).suffix.lower()
     matches = [f.name for f in FORMATS.values() if suffix in f.suffixes]
-    if len(matches) == 1:
-        return matches[0]
     if matches:
-        raise ExportError(f"{path}: {suffix} could be {' or '.join(matches)}; name the format (--format)")
+        return matches[0]
     raise ExportError(f"{path}: cannot tell the format from the suffix {suffix!r}; "
                       f"name one of {', '.join(FORMATS)} (--format)")
 
 
 def export_animation(values51, fps, path, format: str | None = None, *, rotations=None, overwrite: bool = False,
-                     out_fps: float | None = None, clip: bool = False, **opts) -> ExportResult:
+                     out_fps: float | None = None, clip: bool = False, timecodes=None, timecode_fps=None,
+                     **opts) -> ExportResult:
     """Write a [T, 51] animation (model51 order) at ``fps`` to ``path`` in ``format``.
 
-    ``format`` None takes it from the suffix. ``out_fps`` resamples (linear) onto another rate;
-    the Live Link Face CSV defaults to 60 (30 allowed). ``rotations`` [T, 9] are head and eye
-    rotations for the formats that carry them. ``opts`` are the format's own options
-    (``track_path`` for audio2face-json, ``timecode_start`` for livelinkface-csv, ``head`` for glb).
+    ``format`` None takes it from the suffix. The input's rate is kept unless ``out_fps`` asks for
+    another (linear resampling) or the format has native rates that exclude it (the Live Link
+    Face CSV: 30 or 60, 60 by default). ``rotations`` [T, 9] are head and eye rotations and
+    ``timecodes`` (at ``timecode_fps``) a take's own, for the formats that carry them. ``opts``
+    are the format's own options (``track_path`` for audio2face-json, ``timecode_start`` for
+    livelinkface-csv, ``head`` for glb).
     """
     name = format if format is not None else format_for_path(path)
     if name not in FORMATS:
@@ -213,17 +224,29 @@ def export_animation(values51, fps, path, format: str | None = None, *, rotation
         known = ", ".join(spec.options) or "none"
         raise ExportError(f"format {name}: unknown option(s) {', '.join(unknown)} (it takes: {known})")
     values, rot = validate_animation(values51, fps, rotations, clip=clip)
-    target_fps = float(out_fps) if out_fps is not None else (spec.default_fps or float(fps))
-    if spec.allowed_fps and target_fps not in spec.allowed_fps:
-        raise ExportError(f"format {name}: frame rate {target_fps:g} not supported; use one of "
-                          f"{', '.join(f'{r:g}' for r in spec.allowed_fps)}")
+    if out_fps is not None:
+        target_fps = float(out_fps)
+    elif spec.native_fps and float(fps) not in spec.native_fps:
+        target_fps = spec.default_fps
+    else:
+        target_fps = float(fps)
     if not (math.isfinite(target_fps) and target_fps > 0):
-        raise ExportError(f"output fps must be a positive number, got {out_fps!r}")
+        raise ExportError(f"--fps must be a positive number, got {out_fps!r}")
     notes = []
     if target_fps != float(fps):
         values = resample_linear(values, float(fps), target_fps)
         rot = resample_linear(rot, float(fps), target_fps) if rot is not None else None
         notes.append(f"resampled from {fps:g} to {target_fps:g} fps (linear)")
+        if timecodes is not None:
+            from emodiffusion.export.livelinkface_csv import retime
+
+            timecodes, timecode_fps = retime(timecodes, timecode_fps, target_fps, len(values)), target_fps
+    if timecodes is not None and spec.timecodes and "timecode_start" not in opts:
+        opts["timecodes"] = timecodes
+        if name != "livelinkface-csv":
+            opts["timecode_fps"] = timecode_fps
+    elif timecodes is not None and not spec.timecodes:
+        notes.append(f"the take's timecodes are not stored: {name} has no place for them")
     fileio.check_writable(path, overwrite)   # refuse before any work
     module_name, func_name = spec.writer.split(":")
     writer = getattr(importlib.import_module(module_name), func_name)
@@ -231,104 +254,14 @@ def export_animation(values51, fps, path, format: str | None = None, *, rotation
     return ExportResult(Path(path), name, len(values), target_fps, notes)
 
 
-# ---------------------------------------------------------------------------------------------
-# Readers (the inputs of ``emodiffusion export``)
-# ---------------------------------------------------------------------------------------------
-
-def _json_matrix(rows, width: int, where: str) -> np.ndarray:
-    if not isinstance(rows, list) or not rows:
-        raise ExportError(f"{where}: expected a non-empty list of frames")
-    for i, row in enumerate(rows):
-        if not isinstance(row, list) or len(row) != width:
-            got = len(row) if isinstance(row, list) else type(row).__name__
-            raise ExportError(f"{where}[{i}]: expected {width} numbers, got {got}")
-    try:
-        return np.array(rows, dtype=np.float32)
-    except (TypeError, ValueError) as e:
-        raise ExportError(f"{where}: non-numeric value ({e})") from None
-
-
-def _require(doc: dict, key: str, where: str):
-    if key not in doc:
-        raise ExportError(f"{where}: missing field {key!r}")
-    return doc[key]
-
-
-def _read_json(path: Path) -> Animation:
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ExportError(f"{path}: not valid JSON (line {e.lineno}: {e.msg})") from None
-    if not isinstance(doc, dict):
-        raise ExportError(f"{path}: expected a JSON object")
-    if "weightMat" in doc:       # Audio2Face
-        names = _require(doc, "facsNames", str(path))
-        values = _json_matrix(doc["weightMat"], len(names), f"{path}: weightMat")
-        for key, expected in (("numFrames", len(values)), ("numPoses", len(names))):
-            if key in doc and doc[key] != expected:
-                raise ExportError(f"{path}: {key} is {doc[key]} but the data has {expected}")
-        return Animation(reorder(values, names, where=f"{path}: facsNames"),
-                         float(_require(doc, "exportFps", str(path))), None, "audio2face-json")
-    names = _require(doc, "names", str(path))
-    values = _json_matrix(_require(doc, "frames", str(path)), len(names), f"{path}: frames")
-    rotations = None
-    if "rotations" in doc:
-        rot = _json_matrix(doc["rotations"], len(LIVE_LINK_ROTATIONS), f"{path}: rotations")
-        if len(rot) != len(values):
-            raise ExportError(f"{path}: {len(rot)} rotation frames but {len(values)} frames")
-        rotations = _reorder_rotations(rot, _require(doc, "rotationNames", str(path)), f"{path}: rotationNames")
-    return Animation(reorder(values, names, where=f"{path}: names"), float(_require(doc, "fps", str(path))),
-                     rotations, "arkit-json")
-
-
-def _reorder_rotations(rot: np.ndarray, names, where: str) -> np.ndarray:
-    """Columns of ``rot`` named ``names`` -> LIVE_LINK_ROTATIONS order (by name, any case)."""
-    lower = [str(n).lower() for n in names]
-    cols = []
-    for want in LIVE_LINK_ROTATIONS:
-        if lower.count(want.lower()) != 1:
-            raise ExportError(f"{where}: expected each of {', '.join(LIVE_LINK_ROTATIONS)} once; got {list(names)}")
-        cols.append(lower.index(want.lower()))
-    return rot[:, cols]
+def write_animation(anim: Animation, path, format: str | None = None, **kwargs) -> ExportResult:
+    """``export_animation`` of an Animation, carrying its rotations and timecodes."""
+    return export_animation(anim.values, anim.fps, path, format, rotations=anim.rotations,
+                            timecodes=anim.timecodes, timecode_fps=anim.timecode_fps, **kwargs)
 
 
 def read_animation(path, fps: float | None = None) -> Animation:
-    """Read a blendshape file of the project: .npy (T x 51, ``fps`` default 25), .npz, an ARKit
-    or Audio2Face JSON, or a Live Link Face CSV (resampled onto the 25 fps grid)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ExportError(f"{path}: no such file")
-    suffix = path.suffix.lower()
-    if suffix == ".npy":
-        arr = fileio.read_npy(path)
-        if arr.ndim != 2 or arr.shape[1] != NUM_CHANNELS:
-            raise ExportError(f"{path}: expected a [frames, {NUM_CHANNELS}] array in model51 order, got shape "
-                              f"{arr.shape} (52-column files come in several orders: convert by name first)")
-        return Animation(arr.astype(np.float32), float(fps) if fps is not None else 25.0, None, "npy")
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            for key in ("values", "names", "fps"):
-                if key not in z.files:
-                    raise ExportError(f"{path}: missing array {key!r} (has {', '.join(z.files)})")
-            values = reorder(z["values"], [str(n) for n in z["names"]], where=f"{path}: names")
-            rotations = z["rotations"] if "rotations" in z.files else None
-            file_fps = float(z["fps"])
-        _check_fps_option(path, fps, file_fps)
-        return Animation(values.astype(np.float32), file_fps, rotations, "npz")
-    if suffix == ".json":
-        anim = _read_json(path)
-        _check_fps_option(path, fps, anim.fps)
-        return anim
-    if suffix == ".csv":
-        from emodiffusion.data.importers.livelinkface import read_livelinkface_csv
+    """See ``export.readers.read_animation`` (kept here for callers of the old place)."""
+    from emodiffusion.export.readers import read_animation as read
 
-        take = read_livelinkface_csv(path, fps=fps)
-        values, rotations = take.to_grid(25)
-        return Animation(np.asarray(values, dtype=np.float32), 25.0,
-                         None if rotations is None else np.asarray(rotations, dtype=np.float32), "livelinkface-csv")
-    raise ExportError(f"{path}: unknown input type {suffix!r}; expected .npy, .npz, .json or .csv")
-
-
-def _check_fps_option(path: Path, given: float | None, stored: float) -> None:
-    if given is not None and float(given) != stored:
-        raise ExportError(f"{path}: the file says {stored:g} fps but --fps {given:g} was given")
+    return read(path, fps)

@@ -90,12 +90,22 @@ def rasterize(points: np.ndarray, colors: np.ndarray, triangles: np.ndarray, siz
     return image.reshape(size, size, 3)
 
 
+class RenderError(RuntimeError):
+    """A render worker process died (killed, out of memory) before returning its frames."""
+
+
+def check_view(view: View) -> None:
+    if view.size % 2 or view.size < 16:
+        raise ValueError(f"view size must be an even number >= 16, got {view.size} (--size)")
+    if view.supersample < 1:
+        raise ValueError(f"supersample must be >= 1, got {view.supersample} (--supersample)")
+
+
 class HeadRenderer:
     """Renders the built-in head for one set of 51 weights at a time."""
 
     def __init__(self, view: View = View()):
-        if view.size % 2 or view.size < 16:
-            raise ValueError(f"view size must be an even number >= 16, got {view.size}")
+        check_view(view)
         self.view = view
         self.head = build_head()
         self.rotation = _view_matrix(view)
@@ -133,16 +143,28 @@ def _render_in_worker(weights: np.ndarray) -> np.ndarray:
 
 
 def frames(values: np.ndarray, view: View = View(), workers: int = 1):
-    """The pictures of ``values`` [T, 51], in order; ``workers`` > 1 rasterises in parallel."""
+    """The pictures of ``values`` [T, 51], in order; ``workers`` > 1 rasterises in parallel.
+
+    A worker's exception ends the render with that exception; a worker that dies raises
+    RenderError (concurrent.futures notices a dead worker, where multiprocessing.Pool would
+    start another and wait for ever)."""
+    check_view(view)               # here, not in the workers: a bad view is one message
     if workers <= 1 or len(values) < 2 * workers:
         renderer = HeadRenderer(view)
         for weights in values:
             yield renderer.frame(weights)
         return
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(view,)) as pool:
-        yield from pool.imap(_render_in_worker, list(values), chunksize=4)
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                             initargs=(view,)) as pool:
+        try:
+            yield from pool.map(_render_in_worker, list(values), chunksize=4)
+        except BrokenProcessPool:
+            raise RenderError(f"a render worker process died (killed or out of memory?) with {workers} "
+                              "workers; try --workers 1") from None
 
 
 def render_video(values51: np.ndarray, fps: float, path, *, audio=None, overwrite: bool = False,

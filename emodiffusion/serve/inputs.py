@@ -9,10 +9,11 @@ ARKit JSON, so ``emodiffusion view`` accepts:
     .glb   glTF binary with a morph-target animation (served as is; the page parses it)
     .npy   T x 51 in model51 order (a corpus clip), at ``npy_fps``
     .npz   arrays ``values``, ``names`` and ``fps`` (as the exporter writes them)
-    .csv   Live Link Face CSV (resampled onto 25 fps)
+    .csv   Live Link Face CSV (at its own rate: 60 fps stays 60 fps)
 
-.npy, .npz, .csv and Audio2Face JSON go through ``emodiffusion.export.files.read_animation``,
-BEAT JSON through the corpus importer, so the viewer reads them exactly as the project does.
+.npy, .npz, .csv and Audio2Face JSON go through ``emodiffusion.export.readers.read_animation``,
+BEAT JSON through the corpus importer, so the viewer reads them exactly as the project does;
+each keeps its own frame rate (nothing is squeezed onto 25 fps).
 
 Every error names the file and the field or line that is wrong.
 """
@@ -29,7 +30,7 @@ import numpy as np
 
 from emodiffusion.blendshapes import APPLE_52, MODEL_51, BlendshapeNameError, index_map
 
-#: Frame rate of converted animations (the project's rate).
+#: Frame rate of an .npy (which states none) unless --in-fps says (the project's rate).
 VIEWER_FPS = 25.0
 
 ARKIT_JSON_FORM = '{"names": [...], "fps": 25, "frames": [[...one value per name...], ...]}'
@@ -101,7 +102,8 @@ def arkit_json_bytes(names, fps: float, values: np.ndarray) -> bytes:
 
 def _via_exporter(path: Path, npy_fps: float, what: str) -> ServedFile:
     """.npy, .npz, Audio2Face JSON and Live Link Face CSV: read by the export package's reader."""
-    from emodiffusion.export.files import ExportError, read_animation
+    from emodiffusion.export.files import ExportError
+    from emodiffusion.export.readers import read_animation
 
     try:
         animation = read_animation(path, fps=npy_fps if path.suffix.lower() == ".npy" else None)
@@ -113,12 +115,12 @@ def _via_exporter(path: Path, npy_fps: float, what: str) -> ServedFile:
 
 
 def _from_capture(path: Path, capture, what: str) -> ServedFile:
-    """A capture read by the project's importers, resampled onto the viewer's grid."""
+    """A capture read by the project's importers, on an even grid at its own rate."""
     from emodiffusion.data.importers.resampling import resample_to_grid
 
-    values = resample_to_grid(capture.times, capture.values, VIEWER_FPS)
-    return ServedFile(path, arkit_json_bytes(capture.names, VIEWER_FPS, values), "application/json",
-                      "arkit-json", f"converted from {what} ({capture.fps:g} fps) to {VIEWER_FPS:g} fps")
+    values = resample_to_grid(capture.times, capture.values, capture.fps)
+    return ServedFile(path, arkit_json_bytes(capture.names, capture.fps, values), "application/json",
+                      "arkit-json", f"converted from {what} ({capture.fps:g} fps)")
 
 
 def _read_json(path: Path) -> ServedFile:

@@ -1,0 +1,5 @@
+"""``python -m emodiffusion.cli``: the same as the ``emodiffusion`` command."""
+
+from emodiffusion.cli import main
+
+main()
