@@ -46,3 +46,19 @@ def test_evaluate_reports_one_to_many_spread(tmp_path):
     assert noisy["spread"]["multimodality"] > 0.0
     single = evaluate(Oracle(corpus), corpus, "train", seeds=[0])
     assert np.isnan(single["spread"]["multimodality"])
+
+
+def test_emotion_accuracy_interval_is_a_proportions_inside_0_1():
+    """Before: mean +- Student-t half-width over 2 seeds gave 'emotion acc 0.250 +- 3.177'."""
+    from emodiffusion.evaluate import format_markdown
+    from emodiffusion.metrics import proportion_interval
+
+    low, high = proportion_interval(1, 4)
+    assert (round(low, 3), round(high, 3)) == (0.046, 0.699)        # Wilson, z = 1.96
+    assert proportion_interval(0, 4)[0] == 0.0 and proportion_interval(4, 4)[1] == 1.0
+    for hits, n in ((0, 1), (1, 2), (7, 9), (50, 100)):
+        lo, hi = proportion_interval(hits, n)
+        assert 0.0 <= lo <= hits / n <= hi <= 1.0
+    summary = {"emotion_acc": {"mean": 0.25, "ci95": 3.177, "n": 2, "low": low, "high": high, "trials": 4}}
+    table = format_markdown([{"predictor": "p", "seeds": [0, 1], "summary": summary}])
+    assert "0.250 [0.05, 0.70]" in table and "3.177" not in table

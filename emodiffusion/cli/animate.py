@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from emodiffusion.cli.common import Force, FormatOpt, Output, OutFps, format_name
-from emodiffusion.emotions import EMOTIONS
+from emodiffusion.emotions import EMOTIONS, normalize_emotion
 
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "default"
@@ -32,8 +32,8 @@ def output_paths(inputs: list[Path], out: Path, fmt: str) -> list[Path]:
     names = [f"{p.stem}_{p.suffix.lstrip('.').lower()}" if stems.count(p.stem) > 1 else p.stem for p in inputs]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise typer.BadParameter(f"inputs share the name(s) {', '.join(dupes)} (same name and type in different "
-                                 "folders); animate them in separate runs or rename them", param_hint="AUDIO")
+        raise ValueError(f"inputs share the name(s) {', '.join(dupes)} (same name and type in different "
+                         "folders); animate them in separate runs or rename them")
     return [out / f"{n}{suffix}" for n in names]
 
 
@@ -41,10 +41,10 @@ def _check_fps(fps: float | None, fmt: str) -> None:
     if fps is None:
         return
     if not (math.isfinite(fps) and fps > 0):
-        raise typer.BadParameter(f"must be a positive number of frames a second, got {fps:g}", param_hint="--fps")
+        raise ValueError(f"--fps {fps:g}: expected a positive number of frames a second")
     if fmt == "livelinkface-csv" and fps != round(fps):
-        raise typer.BadParameter(f"a Live Link Face CSV needs a whole number of frames a second (60 or 30 as the "
-                                 f"app records), got {fps:g}", param_hint="--fps")
+        raise ValueError(f"--fps {fps:g}: a Live Link Face CSV needs a whole number of frames a second "
+                         "(60 or 30 as the app records)")
 
 
 def animate_command(
@@ -79,14 +79,14 @@ def animate_command(
     name = format_name(fmt, output) if fmt is not None or (len(audio) == 1 and output.suffix) else DEFAULT_FORMAT
     _check_fps(fps, name)
     if steps is not None and steps < 1:
-        raise typer.BadParameter("steps must be >= 1", param_hint="--steps")
+        raise ValueError(f"--steps {steps}: steps must be >= 1")
     if average is not None and average < 1:
-        raise typer.BadParameter("average must be >= 1", param_hint="--average")
+        raise ValueError(f"--average {average}: average must be >= 1")
     if track_path is not None and name != "audio2face-json":
-        raise typer.BadParameter(f"applies to --format audio2face-json (a2f) only, not {name}", param_hint="--track-path")
+        raise ValueError(f"--track-path applies to --format audio2face-json (a2f) only, not {name}")
     if force and skip_existing:
-        raise typer.BadParameter("--force replaces existing outputs, --skip-existing keeps them: pick one",
-                                 param_hint="--skip-existing")
+        raise ValueError("--force replaces existing outputs, --skip-existing keeps them: pick one")
+    normalize_emotion(emotion, where="--emotion")   # before any audio is read or model loaded
     jobs = list(zip(audio, output_paths(audio, output, name)))
     existing = [dst for _, dst in jobs if dst.exists()]
     if existing and not (force or skip_existing):   # refuse before spending any time on generation
