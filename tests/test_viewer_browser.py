@@ -256,3 +256,12 @@ def test_the_page_loads_nothing_from_outside_the_server(driver, open_page, files
     assert any("/static/vendor/three/build/three.module.js" in u for u in urls)
     outside = [u for u in urls if not (u.startswith(origin + "/") or u.startswith("blob:"))]
     assert outside == []
+
+
+def test_pickers_name_the_files_given_on_the_command_line(driver, open_page, files):
+    """Before: each file input said "No file chosen" although the page showed the files."""
+    open_page(animation=files["a"], compare=files["b"], audio=files["audio"])
+    chosen = {x: driver.find_element("id", f"chosen-{x}").text for x in ("a", "b", "audio", "head")}
+    assert chosen == {"a": "a.json", "b": "b.json", "audio": "tone.wav", "head": "built-in"}
+    colour = driver.execute_script("return getComputedStyle(document.querySelector('#file-a')).color")
+    assert colour in ("rgba(0, 0, 0, 0)", "transparent")     # the browser's own caption is hidden

@@ -70,11 +70,17 @@ async function builtinHead() {
   return headFromGlb(state.headGlb, state.headName ? "custom" : "builtin", state.headName ?? "built-in head");
 }
 
+// What a picker shows: the file loaded into its slot, from the page or from the command line.
+function showChosen(slot, name) {
+  $(`#chosen-${slot}`).textContent = name;
+}
+
 async function loadHead(buffer, name) {
   try {
     await headFromGlb(buffer, "custom", name); // check before replacing the current head
     state.headGlb = buffer;
     state.headName = name;
+    showChosen("head", name);
     if (state.headMode === "simple") $("#head-mode").value = state.headMode = "builtin";
     await Promise.all([refreshHead(0), refreshHead(1)]);
     state.version += 1;
@@ -108,6 +114,7 @@ async function loadAnimation(index, buffer, label, note = "") {
     const { animation, scene } = await parseAnimationBytes(buffer, label, state.book);
     if (note) animation.note = note;
     state.slots[index] = { animation, scene };
+    showChosen(index === 0 ? "a" : "b", label);
     await refreshHead(index);
     animationsChanged();
     state.loads += 1;
@@ -120,6 +127,7 @@ async function loadAudio(url, name) {
   try {
     await clock.setAudio(url);
     state.audioName = name;
+    showChosen("audio", name);
     animationsChanged();
     state.loads += 1;
   } catch (err) {
@@ -408,6 +416,7 @@ async function start() {
     try {
       state.headGlb = await fetchBytes(session.head.url);
       state.headName = session.head.name;
+      showChosen("head", session.head.name || "built-in");
     } catch (err) {
       report("warning", `built-in head: ${err.message}; showing the simple face`);
     }
