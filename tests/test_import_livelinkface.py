@@ -114,7 +114,7 @@ def test_frame_numbers_of_60_or_more_need_fps(tmp_path):
     values, _, _ = ramp_values(3)
     tcs = ["00:00:00:10.000", "00:00:00:40.000", "00:00:00:70.000"]
     path = write_take(tmp_path / "t.csv", values, tcs)
-    with pytest.raises(CaptureImportError, match=r"line 4: frame number 70 is 60 or more.*--fps"):
+    with pytest.raises(CaptureImportError, match=r"line 4: frame number 70 is 60 or more.*--in-fps"):
         read_livelinkface_csv(path)
     assert read_livelinkface_csv(path, fps=100).times[-1] == pytest.approx(0.6)
 

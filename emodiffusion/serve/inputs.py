@@ -171,7 +171,7 @@ def load_animation(path: str | Path, *, npy_fps: float = VIEWER_FPS) -> ServedFi
     if not path.is_file():
         raise ViewerInputError(f"{path}: no such animation file")
     if not (math.isfinite(npy_fps) and npy_fps > 0):
-        raise ViewerInputError(f"--fps must be a positive number, got {npy_fps}")
+        raise ViewerInputError(f"--in-fps must be a positive number, got {npy_fps}")
     readers = {".json": _read_json, ".glb": _read_glb,
                ".npy": lambda p: _via_exporter(p, npy_fps, ".npy"),
                ".npz": lambda p: _via_exporter(p, npy_fps, ".npz"),

@@ -77,7 +77,7 @@ class ImportOptions:
         self.emotion_map = {k.strip().lower(): normalize_emotion(v, where=f"--emotion-map {k}")
                             for k, v in self.emotion_map.items()}
         if self.fps is not None and not (np.isfinite(self.fps) and self.fps > 0):
-            raise CaptureImportError(f"--fps is {self.fps}; expected a positive frame rate")
+            raise CaptureImportError(f"--in-fps is {self.fps}; expected a positive frame rate")
         if not np.isfinite(self.audio_offset):
             raise CaptureImportError(f"--audio-offset is {self.audio_offset}; expected a number of seconds")
         if self.no_audio and self.audio is not None:

@@ -193,7 +193,7 @@ def _choose_fps(path: Path, lines: np.ndarray, frames: np.ndarray, fps: float | 
         return float(fps), False
     if whole[top] >= 60:
         raise CaptureImportError(f"{path}: line {lines[top]}: frame number {int(whole[top])} is 60 or more, so this "
-                                 "is not a 30 or 60 fps take; pass --fps with its frame rate")
+                                 "is not a 30 or 60 fps take; pass --in-fps with its frame rate")
     return (60.0 if whole[top] >= 30 else 30.0), True
 
 
