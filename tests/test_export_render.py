@@ -101,48 +101,45 @@ def test_parallel_frames_equal_serial_frames():
         np.testing.assert_array_equal(a, b)
 
 
-def test_a_bad_size_with_several_workers_ends_with_the_message(tmp_path):
-    """Before: each spawned worker failed in its initializer and the pool restarted it for ever."""
-    import threading
-
-    values = np.zeros((40, len(MODEL_51)), np.float32)
-    errors = []
-    job = threading.Thread(target=lambda: _catch(errors, render_video, values, 25, tmp_path / "a.mp4",
-                                                 view=View(size=333), workers=2), daemon=True)
-    job.start()
-    job.join(60)
-    assert not job.is_alive(), "render with a bad size and 2 workers did not end"
-    assert errors and "view size must be an even number >= 16, got 333" in str(errors[0])
-    assert not (tmp_path / "a.mp4").exists()
-
-
-def test_a_killed_worker_ends_the_render_with_an_error(tmp_path):
+def _render_in_thread(tmp_path, frames, size, kill_a_worker=False):
+    """render_video with 2 workers in a thread (a hang must fail the test, not stall it): its error."""
     import multiprocessing as mp
     import os
     import signal
     import threading
     import time
 
+    errors = []
+
+    def run():
+        try:
+            render_video(np.zeros((frames, len(MODEL_51)), np.float32), 25, tmp_path / "v.mp4",
+                         view=View(size=size), workers=2)
+        except Exception as exc:  # noqa: BLE001 - handed to the test
+            errors.append(exc)
+
+    job = threading.Thread(target=run, daemon=True)
+    job.start()
+    if kill_a_worker:
+        deadline = time.time() + 60
+        while not mp.active_children() and time.time() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)                      # let the workers start rendering
+        os.kill(mp.active_children()[0].pid, signal.SIGKILL)
+    job.join(60)
+    assert not job.is_alive(), "the render did not end"
+    assert not (tmp_path / "v.mp4").exists()
+    return errors[0] if errors else None
+
+
+def test_a_bad_size_with_several_workers_ends_with_the_message(tmp_path):
+    """Before: each spawned worker failed in its initializer and the pool restarted it for ever."""
+    error = _render_in_thread(tmp_path, 40, 333)
+    assert "view size must be an even number >= 16, got 333" in str(error)
+
+
+def test_a_killed_worker_ends_the_render_with_an_error(tmp_path):
     from emodiffusion.export.render import RenderError
 
-    values = np.zeros((4000, len(MODEL_51)), np.float32)
-    errors = []
-    job = threading.Thread(target=lambda: _catch(errors, render_video, values, 25, tmp_path / "b.mp4",
-                                                 view=View(size=32), workers=2), daemon=True)
-    job.start()
-    deadline = time.time() + 60
-    while not mp.active_children() and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(1.0)                      # let the workers start rendering
-    os.kill(mp.active_children()[0].pid, signal.SIGKILL)
-    job.join(60)
-    assert not job.is_alive(), "render with a killed worker did not end"
-    assert errors and isinstance(errors[0], RenderError) and "worker process died" in str(errors[0])
-    assert not (tmp_path / "b.mp4").exists()
-
-
-def _catch(errors, func, *args, **kwargs):
-    try:
-        func(*args, **kwargs)
-    except Exception as exc:  # noqa: BLE001 - handed to the test
-        errors.append(exc)
+    error = _render_in_thread(tmp_path, 4000, 32, kill_a_worker=True)
+    assert isinstance(error, RenderError) and "worker process died" in str(error)
