@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,8 +36,8 @@ def every_format(tmp_path):
 def test_short_and_long_format_names_and_suffixes():
     for short, long in FORMAT_ALIASES.items():
         assert format_name(short) == long and format_name(long) == long and format_name(short.upper()) == long
-    assert format_name(None, __import__("pathlib").Path("x.json")) == "arkit-json"
-    assert format_name(None, __import__("pathlib").Path("x.glb")) == "glb"
+    assert format_name(None, Path("x.json")) == "arkit-json"
+    assert format_name(None, Path("x.glb")) == "glb"
     with pytest.raises(ValueError, match=r"csv\|livelinkface-csv, json\|arkit-json, a2f\|audio2face-json"):
         format_name("fbx")
 
@@ -125,21 +126,21 @@ def test_animate_csv_at_25_fps_and_audio2face_track_path(speech, tmp_path):
 def test_animate_a_batch_with_a_shared_stem_and_skip_existing(speech, tmp_path):
     import shutil
 
-    mp3 = tmp_path / "in" / "es.flac"
+    mp3 = tmp_path / "in" / "es.mp3"
     mp3.parent.mkdir()
     shutil.copy(speech, tmp_path / "in" / "es.wav")
     sf.write(mp3, sf.read(speech)[0], 16000)
     out = tmp_path / "out"
     r = _animate(tmp_path / "in" / "es.wav", mp3, "-o", out)
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in out.iterdir()) == ["es_flac.csv", "es_wav.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["es_mp3.csv", "es_wav.csv"]
     r = _animate(tmp_path / "in" / "es.wav", mp3, "-o", out)
     assert r.exit_code == 2 and "pass --force" in r.output and "overwrite" not in r.output
-    (out / "es_flac.csv").unlink()
+    (out / "es_mp3.csv").unlink()
     before = (out / "es_wav.csv").read_bytes()
     r = _animate(tmp_path / "in" / "es.wav", mp3, "-o", out, "--skip-existing")
     assert r.exit_code == 0 and "skipped" in r.output, r.output
-    assert (out / "es_flac.csv").exists() and (out / "es_wav.csv").read_bytes() == before
+    assert (out / "es_mp3.csv").exists() and (out / "es_wav.csv").read_bytes() == before
 
 
 def test_emotion_help_lists_the_nine_emotions():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emodiffusion.blendshapes import LIVE_LINK_ROTATIONS, MODEL_51, ORDERS
-from emodiffusion.export import ExportError, export_animation
+from emodiffusion.export import export_animation
 from emodiffusion.export.livelinkface_csv import HEADER, format_timecode
 
 VALUE = re.compile(r"^-?\d+\.\d{10}$")

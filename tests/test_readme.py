@@ -14,7 +14,6 @@ import shlex
 from pathlib import Path
 
 import numpy as np
-import pytest
 import soundfile as sf
 from typer.testing import CliRunner
 
@@ -67,7 +66,7 @@ def _wav(path: Path, seconds: float = 2.0, rate: int = 16000) -> Path:
 
 
 def make_fixtures(root: Path) -> None:
-    from emodiffusion.blendshapes import APPLE_52, MODEL_51
+    from emodiffusion.blendshapes import MODEL_51
     from emodiffusion.export import export_animation
     from emodiffusion.export.gltf import head_glb
 
@@ -92,7 +91,6 @@ def make_fixtures(root: Path) -> None:
     _wav(root / "3d-etf" / "clip.wav")
     export_animation(clip, 25, root / "exports" / "line.json", "audio2face-json", track_path="line.wav")
     _wav(root / "exports" / "line.wav")
-    assert len(APPLE_52) == 52
 
 
 def test_readme_marks_the_blocks_that_matter():
