@@ -25,6 +25,7 @@ class Animation:
     # rate (60 for the takes that step by 2 at 30 samples a second): written back unchanged.
     timecodes: tuple[str, ...] | None = None
     timecode_fps: float | None = None
+    notes: tuple[str, ...] = ()          # what a reader had to do to the file's data (said, not hidden)
 
     names = MODEL_51                     # the channel order of ``values`` (fixed)
 

@@ -215,6 +215,7 @@ def test_a_take_that_steps_by_two_is_thirty_samples_a_second(shared_dir, tmp_pat
     real = shared_dir / "data/real/livelinkface-takes/S07-001.csv"
     anim = read_animation(real)
     assert anim.fps == 30.0 and anim.timecode_fps == 60.0
+    assert "2 uneven step(s) between rows" in anim.notes[0]       # said, not hidden
     write_animation(anim, tmp_path / "s07.csv")
     header, rows = _rows(tmp_path / "s07.csv")
     _, real_rows = _rows(real)

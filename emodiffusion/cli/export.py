@@ -42,5 +42,5 @@ def export_command(
     anim = read_animation(input, fps=in_fps)
     result = write_animation(anim, output, name, overwrite=force, out_fps=fps, clip=clip, **opts)
     typer.echo(f"wrote {result.path} ({result.format}, {result.frames} frames at {result.fps:g} fps)")
-    for note in result.notes:
+    for note in (*anim.notes, *result.notes):
         typer.echo(f"  note: {note}")

@@ -39,5 +39,5 @@ def render_command(
         notes = render_video(values, rate, output, audio=audio, overwrite=force, view=view,
                              progress=lambda done, total: bar.update(1), workers=workers)
     typer.echo(f"wrote {output} ({len(values)} frames at {rate:g} fps, {size}x{size})")
-    for note in notes:
+    for note in (*anim.notes, *notes):
         typer.echo(f"  note: {note}")

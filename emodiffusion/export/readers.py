@@ -166,12 +166,16 @@ def read_livelinkface(path: Path, fps: float | None = None) -> Animation:
     rate = take.fps / step
     values51 = reorder(take.values, take.names, MODEL_51, where=str(path)).astype(np.float32)
     rotations = take.rotations
-    if np.any(np.abs(steps - step) > 0.5):   # dropped frames: onto the even grid, timecodes counted from the first
+    notes = tuple(take.repairs)
+    gaps = np.flatnonzero(np.abs(steps - step) > 0.5)
+    if gaps.size:               # samples lost: onto the even grid, timecodes counted from the first
         values51, rotations = take.to_grid(rate)
         values51 = np.asarray(values51, dtype=np.float32)
         timecodes = grid_timecodes(take.start_timecode, take.fps, step, len(values51))
+        notes += (f"{gaps.size} uneven step(s) between rows (first after line {take.lines[gaps[0]]}): "
+                  f"resampled onto an even {rate:g} fps grid, timecodes counted from the first",)
     return Animation(values51, float(rate), None if rotations is None else np.asarray(rotations, np.float32),
-                     "livelinkface-csv", timecodes=timecodes, timecode_fps=float(take.fps))
+                     "livelinkface-csv", timecodes=timecodes, timecode_fps=float(take.fps), notes=notes)
 
 
 # --------------------------------------------------------------------------- GLB

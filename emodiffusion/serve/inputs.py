@@ -109,7 +109,7 @@ def _via_exporter(path: Path, npy_fps: float, what: str) -> ServedFile:
         animation = read_animation(path, fps=npy_fps if path.suffix.lower() == ".npy" else None)
     except (ExportError, ValueError) as exc:  # the importers' errors are ValueErrors too
         raise ViewerInputError(str(exc)) from None
-    note = f"converted from {what} ({animation.fps:g} fps)"
+    note = "; ".join([f"converted from {what} ({animation.fps:g} fps)", *animation.notes])
     return ServedFile(path, arkit_json_bytes(MODEL_51, animation.fps, animation.values), "application/json",
                       "arkit-json", note)
 
