@@ -48,7 +48,8 @@ def build_rows(args) -> list[tuple[str, str, object]]:
         rows.append((key, f"shipped checkpoint, temperature {temp:g}" + (" (seed 0)" if temp else ""), pipe))
     if args.baselines is not None:
         from emodiffusion.checkpoint import read_sidecar
-        from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline
+        from emodiffusion.evaluate import BaselinePredictor
+        from emodiffusion.models.baselines.registry import load_baseline
         from emodiffusion.timing import default_overlap
 
         for name, label in BASELINE_LABELS.items():

@@ -43,7 +43,8 @@ from emodiffusion import fileio, metrics as M  # noqa: E402
 from emodiffusion.data.corpus import Corpus  # noqa: E402
 from emodiffusion.data.synth import engines  # noqa: E402
 from emodiffusion.data.synth.generate import SynthConfig, generate_corpus  # noqa: E402
-from emodiffusion.models.baselines.registry import BaselinePredictor, load_baseline  # noqa: E402
+from emodiffusion.evaluate import BaselinePredictor  # noqa: E402
+from emodiffusion.models.baselines.registry import load_baseline  # noqa: E402
 from emodiffusion.train.baselines import baseline_config, train_baseline  # noqa: E402
 from emodiffusion.train.config import load_run_config  # noqa: E402
 

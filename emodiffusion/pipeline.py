@@ -31,6 +31,7 @@ import torch
 
 from emodiffusion import fileio
 from emodiffusion.animation import Animation, resample_linear
+from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
 from emodiffusion.timing import WINDOW_FRAMES, default_overlap
@@ -258,8 +259,11 @@ class EmoDiffusionPipeline:
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float | None = None, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
-                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
-        """An Animation at ``fps`` (default: the model's frame rate)."""
+                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
+                 sampled_blinks: bool = False) -> Animation:
+        """An Animation at ``fps`` (default: the model's frame rate). ``sampled_blinks``: for a
+        central animation (temperature 0 or average > 1), whose eyelids average the blinks away,
+        take the eyeBlink channels from a temperature-1 draw (same seed)."""
         audio = self.load(source, sample_rate, max_duration=max_duration)
         sr, model_fps, s = self.sample_rate, self.fps, self.settings
         spf = self.model.audio_encoder.samples_per_frame
@@ -294,11 +298,18 @@ class EmoDiffusionPipeline:
         # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
         # is kept on the result (and printed by the CLI) so nothing is hidden.
         clamped = int(np.count_nonzero((values < 0.0) | (values > 1.0)))
+        excess = float(max(0.0, -values.min(), values.max() - 1.0))
         values = np.clip(values, 0.0, 1.0)
+        t = s.temperature if temperature is None else temperature
+        if sampled_blinks and (t == 0 or (s.average if average is None else average) > 1):
+            blinks = [MODEL_51.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
+            draw = self(audio, sr, steps=steps, seed=seed, emotion=emotion, intensity=intensity,
+                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None)
+            values[:, blinks] = draw.values[:, blinks]
         fps = model_fps if fps is None else float(fps)
         if fps != model_fps:
             values = resample_linear(values, model_fps, fps, max(1, int(round(len(audio) / sr * fps))))
-        return Animation(values.astype(np.float32), fps, clamped=clamped)
+        return Animation(values.astype(np.float32), fps, clamped=clamped, clamp_excess=excess)
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"

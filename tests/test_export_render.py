@@ -99,3 +99,47 @@ def test_parallel_frames_equal_serial_frames():
     assert len(parallel) == 6
     for a, b in zip(serial, parallel):
         np.testing.assert_array_equal(a, b)
+
+
+def _render_in_thread(tmp_path, frames, size, kill_a_worker=False):
+    """render_video with 2 workers in a thread (a hang must fail the test, not stall it): its error."""
+    import multiprocessing as mp
+    import os
+    import signal
+    import threading
+    import time
+
+    errors = []
+
+    def run():
+        try:
+            render_video(np.zeros((frames, len(MODEL_51)), np.float32), 25, tmp_path / "v.mp4",
+                         view=View(size=size), workers=2)
+        except Exception as exc:  # noqa: BLE001 - handed to the test
+            errors.append(exc)
+
+    job = threading.Thread(target=run, daemon=True)
+    job.start()
+    if kill_a_worker:
+        deadline = time.time() + 60
+        while not mp.active_children() and time.time() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)                      # let the workers start rendering
+        os.kill(mp.active_children()[0].pid, signal.SIGKILL)
+    job.join(60)
+    assert not job.is_alive(), "the render did not end"
+    assert not (tmp_path / "v.mp4").exists()
+    return errors[0] if errors else None
+
+
+def test_a_bad_size_with_several_workers_ends_with_the_message(tmp_path):
+    """Before: each spawned worker failed in its initializer and the pool restarted it for ever."""
+    error = _render_in_thread(tmp_path, 40, 333)
+    assert "view size must be an even number >= 16, got 333" in str(error)
+
+
+def test_a_killed_worker_ends_the_render_with_an_error(tmp_path):
+    from emodiffusion.export.render import RenderError
+
+    error = _render_in_thread(tmp_path, 4000, 32, kill_a_worker=True)
+    assert isinstance(error, RenderError) and "worker process died" in str(error)
