@@ -237,10 +237,3 @@ def write_animation(anim: Animation, path, format: str | None = None, **kwargs) 
     """``export_animation`` of an Animation, carrying its rotations and timecodes."""
     return export_animation(anim.values, anim.fps, path, format, rotations=anim.rotations,
                             timecodes=anim.timecodes, timecode_fps=anim.timecode_fps, **kwargs)
-
-
-def read_animation(path, fps: float | None = None) -> Animation:
-    """See ``export.readers.read_animation`` (kept here for callers of the old place)."""
-    from emodiffusion.export.readers import read_animation as read
-
-    return read(path, fps)
