@@ -122,37 +122,14 @@ class EmoDiffusionPipeline:
         s = self.settings
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
         padded = np.pad(audio, (0, max(0, frames * hop - len(audio))))
-        emo_t = inten_t = None
-        if emotion is not None or intensity is not None:
-            if not self.model.cfg.denoiser.emotion_conditioning:
-                raise ValueError("this checkpoint was trained without emotion conditioning: "
-                                 "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
-            if emotion is None:
-                raise ValueError("--intensity needs --emotion")
-            name = normalize_emotion(emotion)
-            level = 1.0 if intensity is None else float(intensity)
-            if not 0.0 <= level <= 1.0:
-                raise ValueError(f"intensity must be in 0..1, got {intensity}")
-            emo_t, inten_t = EMOTIONS.index(name), level
+        emo_t, inten_t = self.emotion_condition(emotion, intensity)
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):
             chunk = windows[b:b + s.batch_windows]
-            L = max(w.length for w in chunk)
-            batch = torch.zeros(len(chunk), L * hop)
-            lengths = torch.tensor([w.length * hop for w in chunk])
-            for i, w in enumerate(chunk):
-                batch[i, : w.length * hop] = torch.from_numpy(padded[w.start * hop:w.stop * hop])
-            kw = {}
-            if emo_t is not None:
-                kw = {"emotion": torch.full((len(chunk),), emo_t, dtype=torch.long),
-                      "intensity": torch.full((len(chunk),), inten_t)}
-            y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
-                                       steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
-                                       temperature=s.temperature if temperature is None else temperature,
-                                       average=s.average if average is None else average, **kw)
-            y = y.float().cpu().numpy()
-            outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
+            outputs += self.generate_pieces([padded[w.start * hop:w.stop * hop] for w in chunk], generator=gen,
+                                            steps=steps, guidance_scale=guidance_scale, temperature=temperature,
+                                            average=average, emotion=(emo_t, inten_t))
         values = join_windows(windows, outputs, frames)
         if s.silence_gate:
             from emodiffusion.metrics import speech_envelope
@@ -166,6 +143,49 @@ class EmoDiffusionPipeline:
         if fps != MODEL_FPS:
             values = resample_linear(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
         return Animation(values.astype(np.float32), float(fps), clamped=clamped)
+
+    def emotion_condition(self, emotion: str | None, intensity: float | None) -> tuple[int | None, float | None]:
+        """(emotion index, intensity) for the model, or (None, None) without an emotion."""
+        if emotion is None and intensity is None:
+            return None, None
+        if not self.model.cfg.denoiser.emotion_conditioning:
+            raise ValueError("this checkpoint was trained without emotion conditioning: "
+                             "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
+        if emotion is None:
+            raise ValueError("--intensity needs --emotion")
+        name = normalize_emotion(emotion)
+        level = 1.0 if intensity is None else float(intensity)
+        if not 0.0 <= level <= 1.0:
+            raise ValueError(f"intensity must be in 0..1, got {intensity}")
+        return EMOTIONS.index(name), level
+
+    @torch.no_grad()
+    def generate_pieces(self, pieces: list[np.ndarray], *, generator: torch.Generator, steps: int | None = None,
+                        guidance_scale: float | None = None, temperature: float | None = None,
+                        average: int | None = None, emotion: tuple = (None, None)) -> list[np.ndarray]:
+        """One model call for audio pieces (16 kHz, whole frames each) -> [frames_i, 51] per piece.
+
+        The offline pipeline passes its windows here; emodiffusion.stream its sliding windows.
+        ``emotion`` is what ``emotion_condition`` returned.
+        """
+        s, hop = self.settings, int(SAMPLE_RATE / MODEL_FPS)
+        frames = [len(p) // hop for p in pieces]
+        L = max(frames)
+        batch = torch.zeros(len(pieces), L * hop)
+        for i, p in enumerate(pieces):
+            batch[i, : frames[i] * hop] = torch.from_numpy(np.asarray(p[: frames[i] * hop], dtype=np.float32))
+        lengths = torch.tensor([f * hop for f in frames])
+        emo_t, inten_t = emotion
+        kw = {}
+        if emo_t is not None:
+            kw = {"emotion": torch.full((len(pieces),), emo_t, dtype=torch.long),
+                  "intensity": torch.full((len(pieces),), inten_t)}
+        y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
+                                   steps=steps or s.steps, generator=generator, guidance_scale=guidance_scale,
+                                   temperature=s.temperature if temperature is None else temperature,
+                                   average=s.average if average is None else average, **kw)
+        y = y.float().cpu().numpy()
+        return [y[i, : f] for i, f in enumerate(frames)]
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"

@@ -50,6 +50,12 @@ def crossfade_weights(n: int) -> np.ndarray:
     return (1.0 - np.cos(np.pi * (i + 1) / (n + 1))) / 2.0
 
 
+def crossfade(earlier: np.ndarray, later: np.ndarray) -> np.ndarray:
+    """The overlap of two windows [n, C]: the earlier fades out while the later fades in (float64)."""
+    wt = crossfade_weights(len(earlier))[:, None]
+    return (1 - wt) * np.asarray(earlier, np.float64) + wt * np.asarray(later, np.float64)
+
+
 def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) -> np.ndarray:
     """Stitch per-window outputs [length, C] into one [frames, C] sequence."""
     if len(windows) != len(outputs):
@@ -62,8 +68,7 @@ def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) 
             raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, channels)}")
         n_overlap = max(0, covered - w.start)
         if n_overlap:
-            wt = crossfade_weights(n_overlap)[:, None]
-            out[w.start:covered] = (1 - wt) * out[w.start:covered] + wt * y[:n_overlap]
+            out[w.start:covered] = crossfade(out[w.start:covered], y[:n_overlap])
         out[covered:w.stop] = y[n_overlap:]
         covered = w.stop
     return out.astype(np.float32)
@@ -81,20 +86,30 @@ def silence_gate(frames: np.ndarray, envelope: np.ndarray, mouth: list[int], *,
     env = np.asarray(envelope, np.float64)
     if env.shape[0] != frames.shape[0]:
         raise ValueError(f"envelope has {env.shape[0]} frames, animation {frames.shape[0]}")
-    db = 20 * np.log10(np.maximum(env, 1e-10))
-    peak = db.max(initial=-200.0)
-    silent = (db < floor_db) & (db < peak + relative_db) if peak > floor_db else db < floor_db
+    gain = silence_gain(env, floor_db=floor_db, relative_db=relative_db, ramp=ramp)
+    out = np.array(frames, dtype=np.float32, copy=True)
+    out[:, mouth] *= gain[:, None].astype(np.float32)
+    return out
+
+
+def silence_gain(envelope: np.ndarray, *, floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2,
+                 peak_db=None) -> np.ndarray:
+    """The mouth gain 0..1 per frame of ``silence_gate``.
+
+    ``peak_db`` (a number or one per frame) replaces the loudest frame of ``envelope``: a stream
+    knows only the audio heard so far (emodiffusion.stream passes the running peak).
+    """
+    db = 20 * np.log10(np.maximum(np.asarray(envelope, np.float64), 1e-10))
+    peak = np.full_like(db, db.max(initial=-200.0)) if peak_db is None else np.broadcast_to(
+        np.asarray(peak_db, np.float64), db.shape)
+    silent = (db < floor_db) & np.where(peak > floor_db, db < peak + relative_db, True)
     keep = (~silent).astype(np.float64)
     if ramp > 0 and silent.any():
         # distance (in frames) to the nearest non-silent frame, capped: a soft gain 0..1
         idx = np.flatnonzero(keep > 0)
         dist = _nearest(np.arange(len(keep)), idx).astype(np.float64) if idx.size else np.full(len(keep), ramp + 1.0)
-        gain = np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
-    else:
-        gain = keep
-    out = np.array(frames, dtype=np.float32, copy=True)
-    out[:, mouth] *= gain[:, None].astype(np.float32)
-    return out
+        return np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
+    return keep
 
 
 def _nearest(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
