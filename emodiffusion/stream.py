@@ -236,3 +236,23 @@ def stream_frames(pipeline: EmoDiffusionPipeline, audio: np.ndarray, chunk: int,
     gen = StreamGenerator(pipeline, **kw)
     parts = [gen.push(audio[i:i + chunk]) for i in range(0, len(audio), chunk)]
     return np.concatenate(parts + [gen.flush()])
+
+
+class StreamPredictor:
+    """emodiffusion.evaluate's Predictor protocol over the stream, so any benchmark that scores the
+    offline pipeline (FBE, the real-speech lip-sync AUC) can score streamed generation as well."""
+
+    name = "emodiffusion-stream"
+
+    def __init__(self, pipeline: EmoDiffusionPipeline, *, chunk: int = 320, **stream_kw):
+        self.pipeline, self.chunk, self.stream_kw = pipeline, int(chunk), stream_kw
+
+    def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0, steps: int | None = None,
+                emotion: str | None = None, intensity: float | None = None, **_) -> np.ndarray:
+        kw = {**self.stream_kw, "seed": seed, "emotion": emotion, "intensity": intensity}
+        if steps is not None:
+            kw["steps"] = steps
+        y = stream_frames(self.pipeline, np.asarray(audio, np.float32), self.chunk, **kw)
+        if y.shape[0] < frames:
+            y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
+        return y[:frames]

@@ -7,7 +7,7 @@ import typer
 from emodiffusion.cli import animate, corpus, corpus_import, evaluate, synth
 from emodiffusion.cli import export, render
 from emodiffusion.cli import view
-from emodiffusion.cli import stream as stream_cli
+from emodiffusion.cli import serve as serve_cli, stream as stream_cli
 from emodiffusion.train.cli import train_command
 
 app = typer.Typer(
@@ -26,6 +26,7 @@ app.command("render")(render.render_command)
 app.command("view")(view.view_command)
 app.command("train")(train_command)
 app.command("stream")(stream_cli.stream_command)
+app.command("serve")(serve_cli.serve_command)
 
 
 def main() -> None:
