@@ -1,7 +1,7 @@
 """Streaming generation: latency, keeping up with real time, and quality against offline.
 
-    .venv/bin/python benchmarks/stream_latency.py latency [--seconds 20] [--steps 6] [--busy]
-    .venv/bin/python benchmarks/stream_latency.py quality --corpus /work/synth2000 [--clips 40] [--steps 6]
+    .venv/bin/python benchmarks/stream_latency.py latency [--seconds 20] [--steps 2] [--busy]
+    .venv/bin/python benchmarks/stream_latency.py quality --corpus /work/synth2000 [--clips 40] [--steps 2]
 
 ``latency`` feeds real speech (shared/data/real/speech/ljspeech, joined) to the StreamGenerator in
 20 ms chunks at real-time pace on one torch thread and reports (1) chunk latency: from the moment
@@ -170,7 +170,7 @@ def main() -> None:
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("latency")
     p.add_argument("--seconds", type=float, default=20.0)
-    p.add_argument("--steps", type=lambda s: [int(x) for x in s.split(",")], default=[6])
+    p.add_argument("--steps", type=lambda s: [int(x) for x in s.split(",")], default=[2])
     p.add_argument("--busy", action="store_true")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/stream_latency"))
     p.set_defaults(fn=latency)
@@ -178,7 +178,7 @@ def main() -> None:
     q.add_argument("--corpus", type=Path, required=True)
     q.add_argument("--clips", type=int, default=40)
     q.add_argument("--real-clips", type=int, default=32)
-    q.add_argument("--steps", type=int, default=6)
+    q.add_argument("--steps", type=int, default=2)
     q.add_argument("--out", type=Path, default=Path("benchmarks/results/stream_quality"))
     q.set_defaults(fn=quality)
     a = ap.parse_args()

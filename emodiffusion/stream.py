@@ -36,7 +36,7 @@ from emodiffusion.windowing import crossfade, silence_gain
 
 HOP_SAMPLES = int(SAMPLE_RATE / MODEL_FPS)   # audio samples per animation frame (640)
 DEFAULT_LOOKAHEAD_MS = 200.0
-DEFAULT_STREAM_STEPS = 6    # DDIM steps: one window per 120 ms of audio must fit in real time
+DEFAULT_STREAM_STEPS = 2    # DDIM steps: one window per 120 ms of audio must fit in real time on a busy machine
 GATE_RAMP = 2               # windowing.silence_gate's ramp: the gate of frame f looks 2 frames ahead
 
 
