@@ -253,3 +253,15 @@ def test_fuzzed_form_never_500(client):
             assert "detail" in r.json()
 
     check()
+
+
+@pytest.mark.parametrize("args, message", [(["--queue", "0"], "must be >= 1"),
+                                           (["--workers", "3", "--queue", "2"], "at least --workers"),
+                                           (["--port", "70000"], "1..65535")])
+def test_serve_options_are_checked_before_starting(args, message):
+    from typer.testing import CliRunner
+
+    from emodiffusion.cli import app
+
+    res = CliRunner().invoke(app, ["serve", *args])
+    assert res.exit_code == 2 and message in res.output, res.output
