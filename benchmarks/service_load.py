@@ -52,18 +52,21 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError("no VmRSS")
 
 
-async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int) -> tuple[list[float], list[int], float]:
+async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int, *,
+                  total: int | None = None) -> tuple[list[float], list[int], float]:
+    """``n`` clients posting in a loop, ``per_client`` requests each (or ``total`` spread over them)."""
     lat, codes = [], []
+    counts = [per_client] * n if total is None else [total // n + (i < total % n) for i in range(n)]
     async with httpx.AsyncClient(base_url=url, timeout=600) as c:
-        async def one():
-            for _ in range(per_client):
+        async def one(count):
+            for _ in range(count):
                 t = time.perf_counter()
                 r = await c.post("/v1/animate", files={"audio": ("clip.wav", audio, "audio/wav")},
                                  data={"format": "npy", "steps": str(steps)})
                 lat.append(time.perf_counter() - t)
                 codes.append(r.status_code)
         t0 = time.perf_counter()
-        await asyncio.gather(*[one() for _ in range(n)])
+        await asyncio.gather(*[one(k) for k in counts])
         return lat, codes, time.perf_counter() - t0
 
 
@@ -106,8 +109,7 @@ def main() -> None:
         short = wav(0.5)
         asyncio.run(clients(url, 1, 10, short, 1))
         after10 = rss_mb(server.pid)
-        rest = a.memory_requests - 10
-        lat, codes, wall = asyncio.run(clients(url, 4, rest // 4, short, 1))
+        lat, codes, wall = asyncio.run(clients(url, 4, 0, short, 1, total=a.memory_requests - 10))
         after_all = rss_mb(server.pid)
         memory = {"after_10_mb": after10, "after_all_mb": after_all, "requests": 10 + len(lat),
                   "ok": 10 + codes.count(200), "growth_pct": (after_all / after10 - 1) * 100}
@@ -117,8 +119,8 @@ def main() -> None:
         server.wait(30)
     lines = [f"`emodiffusion serve` ({a.workers} workers, one torch thread each, queue 32) on 127.0.0.1, clients in "
              f"another process on the same {os.cpu_count()}-CPU machine ({platform.machine()}) shared with other jobs. "
-             f"10 s clips of LJ Speech, npy output, {a.steps} DDIM steps (the checkpoint's 50 would take about 12 "
-             f"times longer per request), {a.per_client} requests per client.", "",
+             f"10 s clips of LJ Speech, npy output, {a.steps} DDIM steps (not the checkpoint's 50: to fit the time on "
+             f"this machine), {a.per_client} requests per client; load average at the end of each row.", "",
              "| clients | requests (200) | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | load avg |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['clients']} | {r['requests']} ({r['ok']}) | {r['rps']:.2f} | {r['p50_ms']:.0f} | "
