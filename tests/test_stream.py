@@ -113,3 +113,14 @@ def test_emotion_is_passed_through(pipe):
     assert np.abs(plain - happy).max() > 1e-3
     with pytest.raises(ValueError, match="intensity"):
         StreamGenerator(pipe, intensity=0.5)
+
+
+def test_stream_predictor_gives_benchmarks_the_stream(pipe):
+    from emodiffusion.stream import StreamPredictor
+
+    audio = speechlike(2.0, seed=6)
+    want = stream_frames(pipe, audio, 320, steps=STEPS, seed=2)
+    pred = StreamPredictor(pipe, steps=STEPS)
+    np.testing.assert_array_equal(pred.predict(audio, len(want), seed=2), want)
+    longer = pred.predict(audio, len(want) + 3, seed=2)
+    assert longer.shape == (len(want) + 3, 51) and (longer[-3:] == want[-1]).all()
