@@ -73,6 +73,12 @@ def crossfade_weights(n: int) -> np.ndarray:
     return (1.0 - np.cos(np.pi * (i + 1) / (n + 1))) / 2.0
 
 
+def crossfade(earlier: np.ndarray, later: np.ndarray) -> np.ndarray:
+    """The overlap of two windows [n, C]: the earlier fades out while the later fades in (float64)."""
+    wt = crossfade_weights(len(earlier))[:, None]
+    return (1 - wt) * np.asarray(earlier, np.float64) + wt * np.asarray(later, np.float64)
+
+
 def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) -> np.ndarray:
     """Stitch per-window outputs [length, C] into one [frames, C] sequence."""
     if len(windows) != len(outputs):
@@ -85,8 +91,7 @@ def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) 
             raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, channels)}")
         n_overlap = max(0, covered - w.start)
         if n_overlap:
-            wt = crossfade_weights(n_overlap)[:, None]
-            out[w.start:covered] = (1 - wt) * out[w.start:covered] + wt * y[:n_overlap]
+            out[w.start:covered] = crossfade(out[w.start:covered], y[:n_overlap])
         out[covered:w.stop] = y[n_overlap:]
         covered = w.stop
     return out.astype(np.float32)
@@ -119,20 +124,30 @@ def silence_gate(frames: np.ndarray, envelope: np.ndarray, mouth: list[int], *,
     env = np.asarray(envelope, np.float64)
     if env.shape[0] != frames.shape[0]:
         raise ValueError(f"envelope has {env.shape[0]} frames, animation {frames.shape[0]}")
-    db = 20 * np.log10(np.maximum(env, 1e-10))
-    peak = db.max(initial=-200.0)
-    silent = (db < floor_db) & (db < peak + relative_db) if peak > floor_db else db < floor_db
+    gain = silence_gain(env, floor_db=floor_db, relative_db=relative_db, ramp=ramp)
+    out = np.array(frames, dtype=np.float32, copy=True)
+    out[:, mouth] *= gain[:, None].astype(np.float32)
+    return out
+
+
+def silence_gain(envelope: np.ndarray, *, floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2,
+                 peak_db=None) -> np.ndarray:
+    """The mouth gain 0..1 per frame of ``silence_gate``.
+
+    ``peak_db`` (a number or one per frame) replaces the loudest frame of ``envelope``: a stream
+    knows only the audio heard so far (emodiffusion.stream passes the running peak).
+    """
+    db = 20 * np.log10(np.maximum(np.asarray(envelope, np.float64), 1e-10))
+    peak = np.full_like(db, db.max(initial=-200.0)) if peak_db is None else np.broadcast_to(
+        np.asarray(peak_db, np.float64), db.shape)
+    silent = (db < floor_db) & np.where(peak > floor_db, db < peak + relative_db, True)
     keep = (~silent).astype(np.float64)
     if ramp > 0 and silent.any():
         # distance (in frames) to the nearest non-silent frame, capped: a soft gain 0..1
         idx = np.flatnonzero(keep > 0)
         dist = _nearest(np.arange(len(keep)), idx).astype(np.float64) if idx.size else np.full(len(keep), ramp + 1.0)
-        gain = np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
-    else:
-        gain = keep
-    out = np.array(frames, dtype=np.float32, copy=True)
-    out[:, mouth] *= gain[:, None].astype(np.float32)
-    return out
+        return np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
+    return keep
 
 
 def _nearest(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -242,7 +257,8 @@ class EmoDiffusionPipeline:
         check_samples(mono, where="audio array", max_duration=max_duration, sr=sample_rate)
         return resample(mono, sample_rate, self.sample_rate)
 
-    def _emotion(self, emotion: str | None, intensity: float | None) -> tuple[int, float] | None:
+    def emotion_condition(self, emotion: str | None, intensity: float | None) -> tuple[int, float] | None:
+        """(emotion index, intensity) for the model, or None without an emotion."""
         if emotion is None and intensity is None:
             return None
         if not self.model.cfg.denoiser.emotion_conditioning:
@@ -271,26 +287,15 @@ class EmoDiffusionPipeline:
         at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
         padded = np.pad(audio, (0, max(0, at(frames) - len(audio))))
-        condition = self._emotion(emotion, intensity)
+        condition = self.emotion_condition(emotion, intensity)
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):
             chunk = windows[b:b + s.batch_windows]
-            L = max(w.length for w in chunk)
-            lengths = torch.tensor([at(w.stop) - at(w.start) for w in chunk])
-            batch = torch.zeros(len(chunk), int(lengths.max()))
-            for i, w in enumerate(chunk):
-                batch[i, : lengths[i]] = torch.from_numpy(padded[at(w.start):at(w.stop)])
-            kw = {}
-            if condition is not None:
-                kw = {"emotion": torch.full((len(chunk),), condition[0], dtype=torch.long),
-                      "intensity": torch.full((len(chunk),), condition[1])}
-            y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
-                                       steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
-                                       temperature=s.temperature if temperature is None else temperature,
-                                       average=s.average if average is None else average, **kw)
-            y = y.float().cpu().numpy()
-            outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
+            outputs += self.generate_pieces([padded[at(w.start):at(w.stop)] for w in chunk], generator=gen,
+                                            frames=[w.length for w in chunk], steps=steps,
+                                            guidance_scale=guidance_scale, temperature=temperature,
+                                            average=average, emotion=condition)
         values = join_windows(windows, outputs, frames)
         if s.silence_gate:
             env = speech_envelope(audio, spf, frames=frames)
@@ -310,6 +315,34 @@ class EmoDiffusionPipeline:
         if fps != model_fps:
             values = resample_linear(values, model_fps, fps, max(1, int(round(len(audio) / sr * fps))))
         return Animation(values.astype(np.float32), fps, clamped=clamped, clamp_excess=excess)
+
+    @torch.no_grad()
+    def generate_pieces(self, pieces: list[np.ndarray], *, generator: torch.Generator, frames: list[int] | None = None,
+                        steps: int | None = None, guidance_scale: float | None = None,
+                        temperature: float | None = None, average: int | None = None,
+                        emotion: tuple[int, float] | None = None) -> list[np.ndarray]:
+        """One model call for audio pieces at the model's rate -> [frames_i, 51] per piece.
+
+        The offline pipeline passes its windows here, emodiffusion.stream its sliding windows.
+        ``frames``: each piece's frame count (default: its whole frames); ``emotion``: what
+        ``emotion_condition`` returned.
+        """
+        s, spf = self.settings, self.model.audio_encoder.samples_per_frame
+        frames = frames or [int(len(p) // spf) for p in pieces]
+        lengths = torch.tensor([len(p) for p in pieces])
+        batch = torch.zeros(len(pieces), int(lengths.max()))
+        for i, p in enumerate(pieces):
+            batch[i, : len(p)] = torch.from_numpy(np.asarray(p, dtype=np.float32))
+        kw = {}
+        if emotion is not None:
+            kw = {"emotion": torch.full((len(pieces),), emotion[0], dtype=torch.long),
+                  "intensity": torch.full((len(pieces),), emotion[1])}
+        y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=max(frames),
+                                   steps=steps or s.steps, generator=generator, guidance_scale=guidance_scale,
+                                   temperature=s.temperature if temperature is None else temperature,
+                                   average=s.average if average is None else average, **kw)
+        y = y.float().cpu().numpy()
+        return [y[i, :f] for i, f in enumerate(frames)]
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"

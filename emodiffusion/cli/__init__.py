@@ -13,6 +13,7 @@ from emodiffusion.cli import animate, corpus, corpus_import, evaluate, synth
 from emodiffusion.cli import export, render
 from emodiffusion.cli import view
 from emodiffusion.cli.common import guard_all
+from emodiffusion.cli import serve as serve_cli, stream as stream_cli
 from emodiffusion.train.cli import train_command
 
 app = typer.Typer(
@@ -30,6 +31,8 @@ app.command("export")(export.export_command)
 app.command("render")(render.render_command)
 app.command("view")(view.view_command)
 app.command("train")(train_command)
+app.command("stream")(stream_cli.stream_command)
+app.command("serve")(serve_cli.serve_command)
 guard_all(app)   # last: after every command is registered
 
 
