@@ -132,7 +132,8 @@ def test_livelink_replay_every_packet(tmp_path):
 
 
 def test_livelink_carries_rotations_from_a_csv(tmp_path):
-    from emodiffusion.export.files import export_animation, read_animation
+    from emodiffusion.export.files import export_animation
+    from emodiffusion.export.readers import read_animation
 
     values, rot = anim_values(12, 1), np.random.default_rng(2).uniform(-0.5, 0.5, (12, 9)).astype(np.float32)
     export_animation(values, 25.0, tmp_path / "take.csv", rotations=rot, out_fps=30)

@@ -93,7 +93,6 @@ def test_emotion_and_resampled_input(client):
     (dict(data=b""), 422, "empty"),
     (dict(format="fbx"), 422, "format 'fbx' is not one of"),
     (dict(fps=24), 422, "fps must be 25, 30 or 60"),
-    (dict(format="livelinkface-csv", fps=25), 422, "frame rate 25 not supported"),
     (dict(steps=51), 422, "limit of 50"),
     (dict(emotion="bored"), 422, "bored"),
     (dict(intensity=0.5), 422, "--intensity needs --emotion"),

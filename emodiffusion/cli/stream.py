@@ -50,7 +50,7 @@ def stream_command(
     try:
         anim = None
         if replaying:
-            from emodiffusion.export.files import read_animation
+            from emodiffusion.export.readers import read_animation
 
             anim = read_animation(source, fps=fps)
         frame_fps = anim.fps if anim is not None else 25.0
