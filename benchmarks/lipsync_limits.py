@@ -11,7 +11,7 @@ causes:
   AUCs are what imitating the corpus perfectly can score.
 - **VAE round trip**: that target encoded and decoded by the checkpoint's VAE (mean latent, the
   pipeline's windows and crossfade, clipped to 0..1): what the latent space keeps of it.
-- **model from audio**: the checkpoint at temperature 0 and 1, with and without its silence gate.
+- **model from audio**: the checkpoint at temperature 0, with and without its silence gate.
 Also the mouth FBE of each row against the performer target (as the synthetic test split's FBE).
 """
 
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", type=Path, default=ROOT / "emodiffusion" / "weights" / "default")
     p.add_argument("--cache", type=Path, default=ROOT / "benchmarks" / "results" / "real_speech_alignments")
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "lipsync_limits")
-    p.add_argument("--conditions", nargs="*", default=["clean", "snr10"])
+    p.add_argument("--conditions", nargs="*", default=["clean"], help="for the model rows (the main table has all)")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     from emodiffusion.phone_alignment import AlignmentCache
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
                                                                           conditions=["clean"]),
             "VAE round trip of the target": L.run_benchmark(Fixed("vae", recon), clips, conditions=["clean"])}
     fbe = {"VAE round trip of the target": metrics.fbe(recon, targets, mouth)}
-    for temp, gate in ((0.0, True), (1.0, True), (0.0, False)):
+    for temp, gate in ((0.0, True), (0.0, False)):  # temperature 1 is in the main table
         pipe.settings.temperature, pipe.settings.silence_gate = temp, gate
         label = f"model from audio, temperature {temp:g}" + ("" if gate else ", silence gate off")
         rec = Recording(pipe, label, len(clips))

@@ -56,7 +56,7 @@ def build_rows(args) -> list[tuple[str, str, object]]:
             if not stem.with_suffix(".json").exists():
                 print(f"note: no {name} baseline at {stem}.json; row left out", file=sys.stderr)
                 continue
-            window = int(read_sidecar(stem)["run_config"]["data"]["max_frames"])  # the windows it was trained on
+            window = int(read_sidecar(stem)["extra"]["run_config"]["data"]["max_frames"])  # the windows it was trained on
             net = load_baseline(stem)
             rows.append((name, f"{label} (seed 0)", BaselinePredictor(net, name=name, window=window,
                                                                       overlap=default_overlap(window))))
@@ -75,15 +75,19 @@ def build_rows(args) -> list[tuple[str, str, object]]:
 
 
 def _earlier_rows(args, clips, computing: set[str]) -> dict:
-    """With --add: the rows of the existing JSON this run does not recompute (checked: same clips)."""
+    """With --add-from: the rows of those JSONs this run does not recompute (checked: same clips)."""
     import json
 
-    if not args.add or not args.json.exists():
-        return {}
-    old = json.loads(args.json.read_text())
-    if old["meta"]["clips"] != [c.name for c in clips]:
-        raise SystemExit(f"--add: {args.json} was made on other clips; run without --add")
-    return {k: r for k, r in old["rows"].items() if k not in computing}
+    out = {}
+    for path in args.add_from:
+        try:
+            old = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise SystemExit(f"--add-from {path}: no such file") from None
+        if old.get("meta", {}).get("clips") != [c.name for c in clips]:
+            raise SystemExit(f"--add-from {path}: made on other clips (or not by this script)")
+        out.update({k: r for k, r in old["rows"].items() if k not in computing})
+    return out
 
 
 def replace_section(doc: str, section: str) -> str:
@@ -112,8 +116,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "real_speech_lipsync.json")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--add", action="store_true", help="keep the rows of the existing --json that this run does not "
-                   "compute (same clips needed); each row keeps the command, machine and load of its own run")
+    p.add_argument("--add-from", type=Path, nargs="*", default=[], help="also the rows of these earlier JSONs (this "
+                   "script's, on the same clips) that this run does not compute; each keeps its own run's "
+                   "command, machine and load")
     args = p.parse_args(argv)
 
     import torch
