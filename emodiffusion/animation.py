@@ -11,6 +11,43 @@ from dataclasses import dataclass
 import numpy as np
 
 from emodiffusion.blendshapes import MODEL_51
+from emodiffusion.emotions import EMOTIONS, NUM_EMOTIONS
+
+
+@dataclass
+class EmotionTrack:
+    """What emotion the voice carried: per reader window, probabilities over the nine emotions."""
+
+    times: np.ndarray           # float32 [N] seconds, each window's centre
+    probabilities: np.ndarray   # float32 [N, 9], emotions.EMOTIONS order, rows sum to 1
+    intensity: np.ndarray       # float32 [N] in 0..1
+
+    names = EMOTIONS
+
+    def __post_init__(self):
+        n = len(self.times)
+        if self.probabilities.shape != (n, NUM_EMOTIONS) or self.intensity.shape != (n,):
+            raise ValueError(f"emotion track: need times [N], probabilities [N, {NUM_EMOTIONS}], intensity [N]; "
+                             f"got {list(self.times.shape)}, {list(self.probabilities.shape)}, "
+                             f"{list(self.intensity.shape)}")
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(probabilities [len(t), 9], intensity [len(t)]) linearly interpolated at times t."""
+        p = np.stack([np.interp(t, self.times, self.probabilities[:, k]) for k in range(NUM_EMOTIONS)], 1)
+        return p / p.sum(1, keepdims=True), np.interp(t, self.times, self.intensity)
+
+    def summary(self) -> str:
+        """One line: the leading emotion of each stretch, e.g. ``angry 0.71 (intensity 0.8), then neutral from 3.2 s``."""
+        top = self.probabilities.argmax(1)
+        parts, start = [], 0
+        for i in range(1, len(top) + 1):
+            if i == len(top) or top[i] != top[start]:
+                p = float(self.probabilities[start:i, top[start]].mean())
+                inten = float(self.intensity[start:i].mean())
+                text = f"{EMOTIONS[top[start]]} {p:.2f} (intensity {inten:.1f})"
+                parts.append(text if not parts else f"then {text} from {self.times[start]:.1f} s")
+                start = i
+        return ", ".join(parts)
 
 
 @dataclass
@@ -20,6 +57,7 @@ class Animation:
     rotations: np.ndarray | None = None  # float32 [T, 9], blendshapes.LIVE_LINK_ROTATIONS order
     source_format: str = ""              # the file format it was read from ("" when generated)
     clamped: int = 0                     # generated values outside 0..1 that were brought into range
+    emotion: EmotionTrack | None = None  # what the voice carried (the pipeline's reader), if read
 
     names = MODEL_51                     # the channel order of ``values`` (fixed)
 

@@ -7,6 +7,11 @@ EMOTIONS: tuple[str, ...] = (
 )
 NUM_EMOTIONS = len(EMOTIONS)
 
+# Arousal (activation) of each category, high (1) or not (0), after the circumplex of affect
+# (Russell 1980: anger, fear, surprise and joy high; sadness low). The reader's arousal is the
+# probability mass on the high ones.
+HIGH_AROUSAL: tuple[str, ...] = ("angry", "surprised", "happy", "scared")
+
 # Words real data sets and users use for the same categories.
 ALIASES = {
     "fearful": "scared", "fear": "scared", "afraid": "scared",

@@ -5,9 +5,13 @@
       -> EmoDiffusion.generate per window, all windows in one batch (models/pipeline.py)
       -> windows joined by a crossfade; mouth brought to rest in silence (windowing)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
+    the emotion reader (models/emotion_reader.py), when the folder ships one, reads the voice's
+    emotion per window -> Animation.emotion; with ``emotion="auto"`` or a blend it conditions
+    the denoisers (emodiffusion/emotion_steering.py)
 
 A pipeline folder holds ``emodiffusion.safetensors`` + ``emodiffusion.json`` (the model) and
-``pipeline.json`` (the inference settings below); ``from_pretrained`` / ``save_pretrained`` round
+``pipeline.json`` (the inference settings below), optionally ``emotion_reader.safetensors`` +
+``.json``; ``from_pretrained`` / ``save_pretrained`` round
 trip it.
 """
 
@@ -24,7 +28,7 @@ from emodiffusion import fileio
 from emodiffusion.animation import Animation
 from emodiffusion.audio.loading import SAMPLE_RATE, AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.blendshapes import MODEL_51
-from emodiffusion.emotions import EMOTIONS, normalize_emotion
+from emodiffusion.emotions import EMOTIONS
 from emodiffusion.export.files import resample_linear
 from emodiffusion.windowing import join_windows, plan_windows, silence_gate
 
@@ -60,8 +64,10 @@ class PipelineSettings:
 
 
 class EmoDiffusionPipeline:
-    def __init__(self, model, settings: PipelineSettings | None = None, device: str | torch.device = "cpu"):
+    def __init__(self, model, settings: PipelineSettings | None = None, device: str | torch.device = "cpu",
+                 reader=None):
         self.model = model.to(device).eval()
+        self.reader = reader  # models.emotion_reader.EmotionReader or None
         self.settings = settings or PipelineSettings()
         self.device = torch.device(device)
 
@@ -80,7 +86,10 @@ class EmoDiffusionPipeline:
                 settings = PipelineSettings.from_json(json.loads(settings_path.read_text()), str(settings_path))
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{settings_path}: not valid JSON ({exc})") from None
-        return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device)
+        from emodiffusion.models.emotion_reader import load_for_pipeline
+
+        return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device,
+                   reader=load_for_pipeline(folder))
 
     @classmethod
     def from_run(cls, run_dir: str | Path, *, window_frames: int = 100, **settings) -> "EmoDiffusionPipeline":
@@ -98,6 +107,10 @@ class EmoDiffusionPipeline:
         save_module(folder / MODEL_STEM, self.model, kind="emodiffusion", config=self.model.cfg.to_json(),
                     overwrite=overwrite)
         fileio.write_json(folder / PIPELINE_JSON, asdict(self.settings), overwrite=overwrite)
+        if self.reader is not None:
+            from emodiffusion.models.emotion_reader import FILE_STEM
+
+            self.reader.save(folder / FILE_STEM, overwrite=overwrite)
         return folder
 
     # ---------------------------------------------------------------- inference
@@ -115,25 +128,28 @@ class EmoDiffusionPipeline:
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
-                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
+                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
+                 reference=None, read_emotion: bool = True) -> Animation:
+        """``emotion``: None (audio only), "auto" (what the reader heard), a name, or "name:weight"
+        (a blend with what was read; emotion_steering). ``reference``: a neutral clip of the same
+        voice (path or 16 kHz array) the reader takes the voice's levels from."""
+        from emodiffusion.emotion_steering import condition, parse_emotion
+
+        request = parse_emotion("none" if emotion is None else emotion, intensity)
         audio = self.load(source, sample_rate, max_duration=max_duration)
         hop = int(SAMPLE_RATE / MODEL_FPS)
         frames = max(1, int(round(len(audio) / hop)))
         s = self.settings
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
         padded = np.pad(audio, (0, max(0, frames * hop - len(audio))))
-        emo_t = inten_t = None
-        if emotion is not None or intensity is not None:
-            if not self.model.cfg.denoiser.emotion_conditioning:
-                raise ValueError("this checkpoint was trained without emotion conditioning: "
-                                 "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
-            if emotion is None:
-                raise ValueError("--intensity needs --emotion")
-            name = normalize_emotion(emotion)
-            level = 1.0 if intensity is None else float(intensity)
-            if not 0.0 <= level <= 1.0:
-                raise ValueError(f"intensity must be in 0..1, got {intensity}")
-            emo_t, inten_t = EMOTIONS.index(name), level
+        if request.mode != "none" and not self.model.cfg.denoiser.emotion_conditioning:
+            raise ValueError("this checkpoint was trained without emotion conditioning: --emotion needs a model "
+                             "trained with denoiser.emotion_conditioning=true (or --emotion none)")
+        track = self.read_emotion(audio, source, reference, max_duration) if (read_emotion or request.needs_reader) else None
+        if track is None and request.mode == "auto":
+            request = parse_emotion("none")  # nothing voiced to read: audio only (the CLI says so)
+        centres = np.array([(w.start + w.length / 2) / MODEL_FPS for w in windows])
+        cond = condition(request, track, centres)
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):
@@ -144,9 +160,12 @@ class EmoDiffusionPipeline:
             for i, w in enumerate(chunk):
                 batch[i, : w.length * hop] = torch.from_numpy(padded[w.start * hop:w.stop * hop])
             kw = {}
-            if emo_t is not None:
-                kw = {"emotion": torch.full((len(chunk),), emo_t, dtype=torch.long),
-                      "intensity": torch.full((len(chunk),), inten_t)}
+            if request.mode == "given":  # hard labels: exactly the training-time condition
+                kw = {"emotion": torch.full((len(chunk),), EMOTIONS.index(request.emotion), dtype=torch.long),
+                      "intensity": torch.from_numpy(cond[1][b:b + len(chunk)]).float()}
+            elif cond is not None:
+                kw = {"emotion": torch.from_numpy(cond[0][b:b + len(chunk)]).float(),
+                      "intensity": torch.from_numpy(cond[1][b:b + len(chunk)]).float()}
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
                                        steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
                                        temperature=s.temperature if temperature is None else temperature,
@@ -165,7 +184,26 @@ class EmoDiffusionPipeline:
         values = np.clip(values, 0.0, 1.0)
         if fps != MODEL_FPS:
             values = resample_linear(values, MODEL_FPS, fps, max(1, int(round(len(audio) / SAMPLE_RATE * fps))))
-        return Animation(values.astype(np.float32), float(fps), clamped=clamped)
+        return Animation(values.astype(np.float32), float(fps), clamped=clamped, emotion=track)
+
+    def read_emotion(self, audio: np.ndarray, source=None, reference=None,
+                     max_duration: float | None = DEFAULT_MAX_DURATION):
+        """The reader's EmotionTrack of 16 kHz ``audio``; None without a reader or voiced speech."""
+        from emodiffusion.audio.prosody import ProsodyError
+        from emodiffusion.models.emotion_reader import reference_stats
+
+        if self.reader is None:
+            return None
+        ref = None
+        if reference is not None:  # a path, or a 16 kHz array
+            is_path = isinstance(reference, (str, Path))
+            ref_audio = self.load(reference, None if is_path else SAMPLE_RATE, max_duration=max_duration)
+            ref = reference_stats(ref_audio, SAMPLE_RATE, where=str(reference) if is_path else "reference audio")
+        try:
+            return self.reader.read(audio, SAMPLE_RATE, reference=ref,
+                                    where=str(source) if isinstance(source, (str, Path)) else "audio")
+        except ProsodyError:
+            return None
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"
@@ -175,7 +213,7 @@ class EmoDiffusionPipeline:
                 emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
         """[frames, 51] for 16 kHz ``audio``: the last frame held (or frames cut) to match."""
         y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature, average=average,
-                 emotion=emotion, intensity=intensity).values
+                 emotion=emotion, intensity=intensity, read_emotion=emotion is not None).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

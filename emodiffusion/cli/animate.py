@@ -10,6 +10,9 @@ import typer
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "default"
 
+#: What ``--emotion`` does unless told: chosen by measurement (docs/inference.md).
+DEFAULT_EMOTION = "auto"
+
 FORMAT_SUFFIX = {"csv": ".csv", "npy": ".npy", "json": ".json", "npz": ".npz", "glb": ".glb", "a2f": ".json"}
 FORMAT_NAME = {"csv": "livelinkface-csv", "npy": "npy", "json": "arkit-json", "npz": "npz", "glb": "glb",
                "a2f": "audio2face-json"}
@@ -28,6 +31,18 @@ def output_paths(inputs: list[Path], out: Path, fmt: str) -> list[Path]:
     return [out / f"{s}{suffix}" for s in stems]
 
 
+def _steered_by(emotion: str, intensity, track) -> str:
+    key = emotion.strip().lower()
+    if key in ("none", "off") or (key == "auto" and track is None):
+        return "audio only"
+    if key == "auto":
+        return "the emotion heard"
+    if ":" in key:
+        name, w = key.split(":", 1)
+        return f"{name} blended with the emotion heard (weight {float(w):g})"
+    return f"{key} (intensity {1.0 if intensity is None else intensity:g})"
+
+
 def animate_command(
     audio: List[Path] = typer.Argument(..., help="speech files (WAV, FLAC, MP3, MOV/MP4 audio tracks; any rate, mono or stereo)"),
     out: Path = typer.Option(..., "-o", "--out", help="output file (one input) or folder"),
@@ -38,8 +53,10 @@ def animate_command(
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
     temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), 0 one central animation"),
     average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central animation (lowest error, blinks blurred)"),
-    emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion (needs an emotion-conditioned checkpoint)"),
-    intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
+    emotion: str = typer.Option(DEFAULT_EMOTION, "--emotion", help="auto (what the voice carries, read per window), none (audio only), "
+                                "NAME (override; e.g. sad), or NAME:WEIGHT (a blend with what was read, e.g. angry:0.6)"),
+    intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion NAME or NAME:WEIGHT (default 1)"),
+    reference: Optional[Path] = typer.Option(None, "--reference", help="a neutral clip of the same voice: the emotion reader takes the voice's pitch and energy levels from it"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
     force: bool = typer.Option(False, "--force", help="overwrite existing outputs"),
 ) -> None:
@@ -57,6 +74,14 @@ def animate_command(
         raise typer.BadParameter("steps must be >= 1", param_hint="--steps")
     if average is not None and average < 1:
         raise typer.BadParameter("average must be >= 1", param_hint="--average")
+    from emodiffusion.emotion_steering import EmotionOptionError, parse_emotion
+
+    try:
+        request = parse_emotion(emotion, intensity)
+    except EmotionOptionError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--emotion / --intensity") from None
+    if reference is not None and not reference.is_file():
+        raise typer.BadParameter(f"{reference}: no such file", param_hint="--reference")
     targets = output_paths(audio, out, fmt)
     for t in targets:  # refuse before spending any time on generation
         try:
@@ -69,18 +94,33 @@ def animate_command(
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: cannot load the checkpoint: {exc}", err=True)
         raise typer.Exit(2)
+    if pipe.reader is None and request.needs_reader:
+        if emotion != DEFAULT_EMOTION:
+            raise typer.BadParameter(f"{checkpoint} has no emotion reader (emotion_reader.safetensors): "
+                                     "use --emotion none or --emotion NAME", param_hint="--emotion")
+        typer.echo(f"note: {checkpoint} has no emotion reader: animating from audio alone (--emotion none)")
+        emotion = "none"
+    if request.mode != "none" and not pipe.model.cfg.denoiser.emotion_conditioning:
+        if emotion != DEFAULT_EMOTION:
+            raise typer.BadParameter(f"{checkpoint} was trained without emotion conditioning: use --emotion none",
+                                     param_hint="--emotion")
+        emotion = "none"
     failures = 0
     for src, dst in zip(audio, targets):
         try:
-            anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
-                        temperature=temperature, average=average)
+            anim = pipe(src, steps=steps, seed=seed, emotion=None if emotion == "none" else emotion,
+                        intensity=intensity, max_duration=max_duration, temperature=temperature, average=average,
+                        reference=reference)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1
             continue
         out_fps = fps if fps is not None else (60.0 if fmt == "csv" else anim.fps)
-        res = export_animation(anim.values, anim.fps, dst, FORMAT_NAME[fmt], overwrite=force, out_fps=out_fps)
+        res = export_animation(anim.values, anim.fps, dst, FORMAT_NAME[fmt], overwrite=force, out_fps=out_fps,
+                               emotion=anim.emotion)
         typer.echo(f"{src} -> {res.path} ({res.frames} frames at {res.fps:g} fps, {anim.duration:.2f} s)")
+        heard = anim.emotion.summary() if anim.emotion is not None else "not read (no reader, or no voiced speech)"
+        typer.echo(f"  emotion heard: {heard}; face steered by: {_steered_by(emotion, intensity, anim.emotion)}")
         if anim.clamped:
             typer.echo(f"  note: {anim.clamped} model output value(s) outside 0..1 were clamped into range")
     if failures:

@@ -111,13 +111,17 @@ def _rounded(a: np.ndarray) -> list:
     return (np.round(a.astype(np.float64), JSON_DECIMALS) + 0.0).tolist()   # + 0.0: no "-0.0"
 
 
-def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False) -> list[str]:
+def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False, emotion=None) -> list[str]:
     """{"format", "version", "fps", "names" (51 camelCase), "frames" [[51 weights], ...]}."""
     doc = {"format": ARKIT_JSON_FORMAT, "version": 1, "fps": float(fps), "names": list(MODEL_51),
            "numFrames": len(values), "frames": _rounded(values)}
     if rotations is not None:
         doc["rotationNames"] = list(LIVE_LINK_ROTATIONS)
         doc["rotations"] = _rounded(rotations)
+    if emotion is not None:
+        from emodiffusion.export import emotion_track
+
+        doc["emotion"] = emotion_track.to_json(emotion)
     fileio.write_json(path, doc, overwrite=overwrite, indent=None)
     return []
 
@@ -142,11 +146,15 @@ def write_npy(path, values, fps, *, rotations=None, overwrite=False) -> list[str
     return notes
 
 
-def write_npz(path, values, fps, *, rotations=None, overwrite=False) -> list[str]:
+def write_npz(path, values, fps, *, rotations=None, overwrite=False, emotion=None) -> list[str]:
     arrays = {"values": values.astype(np.float32), "names": np.array(MODEL_51), "fps": np.float64(fps)}
     if rotations is not None:
         arrays["rotations"] = rotations.astype(np.float32)
         arrays["rotation_names"] = np.array(LIVE_LINK_ROTATIONS)
+    if emotion is not None:
+        from emodiffusion.export import emotion_track
+
+        arrays.update(emotion_track.to_npz(emotion))
     with fileio.atomic_path(path, overwrite=overwrite) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
@@ -195,14 +203,19 @@ def format_for_path(path) -> str:
                       f"name one of {', '.join(FORMATS)} (--format)")
 
 
+EMOTION_FORMATS = ("arkit-json", "npz")   # the formats that carry an emotion track
+
+
 def export_animation(values51, fps, path, format: str | None = None, *, rotations=None, overwrite: bool = False,
-                     out_fps: float | None = None, clip: bool = False, **opts) -> ExportResult:
+                     out_fps: float | None = None, clip: bool = False, emotion=None, **opts) -> ExportResult:
     """Write a [T, 51] animation (model51 order) at ``fps`` to ``path`` in ``format``.
 
     ``format`` None takes it from the suffix. ``out_fps`` resamples (linear) onto another rate;
     the Live Link Face CSV defaults to 60 (30 allowed). ``rotations`` [T, 9] are head and eye
     rotations for the formats that carry them. ``opts`` are the format's own options
     (``track_path`` for audio2face-json, ``timecode_start`` for livelinkface-csv, ``head`` for glb).
+    ``emotion`` (an animation.EmotionTrack) is written by arkit-json and npz; other formats say
+    in a note that they leave it out.
     """
     name = format if format is not None else format_for_path(path)
     if name not in FORMATS:
@@ -227,6 +240,10 @@ def export_animation(values51, fps, path, format: str | None = None, *, rotation
     fileio.check_writable(path, overwrite)   # refuse before any work
     module_name, func_name = spec.writer.split(":")
     writer = getattr(importlib.import_module(module_name), func_name)
+    if emotion is not None and name in EMOTION_FORMATS:
+        opts = {**opts, "emotion": emotion}
+    elif emotion is not None:
+        notes.append(f"emotion track not stored: {name} has no place for it (use json or npz)")
     notes += writer(Path(path), values, target_fps, rotations=rot, overwrite=overwrite, **opts)
     return ExportResult(Path(path), name, len(values), target_fps, notes)
 
@@ -277,8 +294,16 @@ def _read_json(path: Path) -> Animation:
         if len(rot) != len(values):
             raise ExportError(f"{path}: {len(rot)} rotation frames but {len(values)} frames")
         rotations = _reorder_rotations(rot, _require(doc, "rotationNames", str(path)), f"{path}: rotationNames")
+    emotion = None
+    if "emotion" in doc:
+        from emodiffusion.export import emotion_track
+
+        try:
+            emotion = emotion_track.from_json(doc["emotion"], f"{path}: emotion")
+        except emotion_track.EmotionTrackError as exc:
+            raise ExportError(str(exc)) from None
     return Animation(reorder(values, names, where=f"{path}: names"), float(_require(doc, "fps", str(path))),
-                     rotations, "arkit-json")
+                     rotations, "arkit-json", emotion=emotion)
 
 
 def _reorder_rotations(rot: np.ndarray, names, where: str) -> np.ndarray:
@@ -313,8 +338,14 @@ def read_animation(path, fps: float | None = None) -> Animation:
             values = reorder(z["values"], [str(n) for n in z["names"]], where=f"{path}: names")
             rotations = z["rotations"] if "rotations" in z.files else None
             file_fps = float(z["fps"])
+            from emodiffusion.export import emotion_track
+
+            try:
+                emotion = emotion_track.from_npz(z, str(path))
+            except emotion_track.EmotionTrackError as exc:
+                raise ExportError(str(exc)) from None
         _check_fps_option(path, fps, file_fps)
-        return Animation(values.astype(np.float32), file_fps, rotations, "npz")
+        return Animation(values.astype(np.float32), file_fps, rotations, "npz", emotion=emotion)
     if suffix == ".json":
         anim = _read_json(path)
         _check_fps_option(path, fps, anim.fps)

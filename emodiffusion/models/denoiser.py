@@ -26,7 +26,12 @@ NULL_EMOTION = -1  # the label of "no emotion given" (the dataset's value for un
 
 
 class EmotionEmbedding(nn.Module):
-    """(label [B] in -1..8, intensity [B]) -> token [B, 1, d]; label -1 gives the null token."""
+    """(label [B] in -1..8, intensity [B]) -> token [B, 1, d]; label -1 gives the null token.
+
+    ``emotion`` may instead be soft: float weights [B, 9] over the emotions (rows summing to 1),
+    giving the same weighting of the label embeddings (how a read or blended emotion conditions
+    the model, docs/inference.md); a one-hot row equals its hard label.
+    """
 
     def __init__(self, dim: int):
         super().__init__()
@@ -34,6 +39,8 @@ class EmotionEmbedding(nn.Module):
         self.intensity = nn.Linear(1, dim)
 
     def forward(self, emotion: torch.Tensor, intensity: torch.Tensor | None) -> torch.Tensor:
+        if emotion.is_floating_point():
+            return self._soft(emotion, intensity)
         if int(emotion.min()) < NULL_EMOTION or int(emotion.max()) >= NUM_EMOTIONS:
             raise ValueError(f"emotion labels must be in -1..{NUM_EMOTIONS - 1}, got {emotion.tolist()}")
         is_null = emotion == NULL_EMOTION
@@ -42,6 +49,16 @@ class EmotionEmbedding(nn.Module):
         if intensity is not None:
             level = self.intensity(intensity.to(tok.dtype).unsqueeze(-1))
             tok = tok + level * (~is_null).unsqueeze(-1).to(tok.dtype)
+        return tok.unsqueeze(1)
+
+    def _soft(self, weights: torch.Tensor, intensity: torch.Tensor | None) -> torch.Tensor:
+        if weights.ndim != 2 or weights.shape[1] != NUM_EMOTIONS:
+            raise ValueError(f"soft emotion weights must be [batch, {NUM_EMOTIONS}], got {list(weights.shape)}")
+        if bool((weights < 0).any()) or not torch.allclose(weights.sum(1), torch.ones(()), atol=1e-4):
+            raise ValueError("soft emotion weights must be >= 0 and sum to 1 per row")
+        tok = weights.to(self.labels.weight.dtype) @ self.labels.weight[:NUM_EMOTIONS]
+        if intensity is not None:
+            tok = tok + self.intensity(intensity.to(tok.dtype).unsqueeze(-1))
         return tok.unsqueeze(1)
 
 
@@ -112,6 +129,10 @@ class LatentDenoiser(nn.Module):
         """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain)."""
         if self.emotion is None or emotion is None or scale == 1.0:
             return self(z_t, t, audio, audio_mask, emotion, intensity)
+        if emotion.is_floating_point():  # soft weights cannot be batched with null labels
+            eps_cond = self(z_t, t, audio, audio_mask, emotion, intensity)
+            null = torch.full((emotion.shape[0],), NULL_EMOTION, dtype=torch.long, device=emotion.device)
+            return classifier_free_guidance(eps_cond, self(z_t, t, audio, audio_mask, null, intensity), scale)
         null = torch.full_like(emotion, NULL_EMOTION)
         both = self(torch.cat([z_t, z_t]), torch.cat([t, t]), torch.cat([audio, audio]),
                     None if audio_mask is None else torch.cat([audio_mask, audio_mask]),

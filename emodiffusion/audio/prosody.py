@@ -1,0 +1,181 @@
+"""Prosodic features of speech for reading its emotion: pitch, energy, rate, spectral tilt.
+
+    audio (16 kHz mono) --praat-parselmouth--> F0 every 10 ms (0 where unvoiced)
+                        --short-time spectra--> energy (dB) and spectral tilt every 10 ms
+      -> ``ProsodyTrack``; ``SpeakerStats`` of the take (or of a reference clip of the same voice)
+      -> ``window_features``: one vector per window
+
+Two feature sets (``MODES``):
+- ``"absolute"``: F0 in semitones re 100 Hz, energy in dB re full scale. The speaker dominates
+  these (a female voice sits ~10 semitones above a male one), so they transfer badly.
+- ``"normalised"``: every level is taken relative to the speaker: F0 in semitones re the
+  speaker's median F0, energy in dB re the speaker's median voiced energy, tilt re the speaker's
+  median tilt. The speaker's statistics come from a reference clip when one is given (a neutral
+  take of the same voice), else from the take itself (running statistics over the whole take).
+  Dynamics (range, slope, variability, rate, pause fraction) need no reference.
+- ``"hybrid"``: as normalised, but the spectral tilt stays absolute (it does not depend on the
+  gain, only on the voice's effort and the microphone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HOP_S = 0.01                 # the tracks' time step
+PITCH_FLOOR_HZ = 60.0
+PITCH_CEILING_HZ = 600.0
+TILT_SPLIT_HZ = 1000.0       # tilt: energy above vs below (eGeMAPS' alpha ratio splits here too)
+TILT_TOP_HZ = 5000.0
+SILENCE_DB = 35.0            # frames this far below the take's loudest are pauses
+MODES = ("absolute", "normalised", "hybrid")
+
+FEATURE_NAMES = (
+    "f0_level",        # median F0 of the window's voiced frames (semitones; see MODES)
+    "f0_above_floor",  # that median above the take's 5th F0 percentile (semitones)
+    "f0_sd",           # standard deviation of F0 (semitones)
+    "f0_range",        # 90th - 10th percentile of F0 (semitones)
+    "f0_slope",        # least-squares slope of F0 over the window (semitones per second)
+    "f0_delta",        # mean |F0 change| between adjacent voiced 10 ms frames (semitones)
+    "voiced",          # fraction of the window's frames that are voiced
+    "energy_level",    # mean energy of voiced frames (dB; see MODES)
+    "energy_sd",       # standard deviation of energy over non-pause frames (dB)
+    "tilt",            # mean (energy above 1 kHz - below) over voiced frames (dB; see MODES)
+    "rate",            # energy peaks (syllable nuclei) per second of non-pause speech
+    "pauses",          # fraction of pause frames
+)
+NUM_FEATURES = len(FEATURE_NAMES)
+
+
+class ProsodyError(ValueError):
+    """Audio the prosody tracker cannot work on (too short, wrong shape, no voice)."""
+
+
+@dataclass
+class ProsodyTrack:
+    f0: np.ndarray        # [N] Hz, 0 where unvoiced
+    energy: np.ndarray    # [N] dB re full scale
+    tilt: np.ndarray      # [N] dB, energy 1-5 kHz minus 0-1 kHz
+
+    @property
+    def duration(self) -> float:
+        return len(self.f0) * HOP_S
+
+
+def _semitones(hz: np.ndarray) -> np.ndarray:
+    return 12.0 * np.log2(np.maximum(hz, 1e-6) / 100.0)
+
+
+def track(audio: np.ndarray, sample_rate: int) -> ProsodyTrack:
+    """F0, energy and tilt every 10 ms of a mono float signal."""
+    import parselmouth
+
+    audio = np.asarray(audio, dtype=np.float64)
+    if audio.ndim != 1:
+        raise ProsodyError(f"prosody needs mono audio [samples], got shape {list(audio.shape)}")
+    if len(audio) < int(0.1 * sample_rate):
+        raise ProsodyError(f"prosody needs at least 0.1 s of audio, got {len(audio) / sample_rate:.3f} s")
+    n = int(len(audio) / (HOP_S * sample_rate))
+    times = (np.arange(n) + 0.5) * HOP_S
+    pitch = parselmouth.Sound(audio, sampling_frequency=sample_rate).to_pitch(
+        time_step=HOP_S, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
+    xs, hz = pitch.xs(), pitch.selected_array["frequency"]
+    # Praat's frames sit on their own grid; take the nearest one (0 = unvoiced stays 0).
+    near = np.clip(np.searchsorted(xs, times), 0, len(xs) - 1) if len(xs) else np.zeros(n, int)
+    f0 = hz[near].astype(np.float64) if len(xs) else np.zeros(n)
+    # 25 ms Hann frames centred on the track's times.
+    win = int(0.025 * sample_rate)
+    hop = int(HOP_S * sample_rate)
+    padded = np.pad(audio, (win // 2, win))
+    idx = np.arange(n)[:, None] * hop + np.arange(win)[None, :] + hop // 2
+    frames = padded[idx] * np.hanning(win)[None, :]
+    power = np.abs(np.fft.rfft(frames, n=512, axis=1)) ** 2
+    freqs = np.fft.rfftfreq(512, 1.0 / sample_rate)
+    low = power[:, (freqs > 50) & (freqs < TILT_SPLIT_HZ)].sum(1)
+    high = power[:, (freqs >= TILT_SPLIT_HZ) & (freqs < min(TILT_TOP_HZ, sample_rate / 2))].sum(1)
+    energy = 10.0 * np.log10(power.sum(1) / win + 1e-12)
+    tilt = 10.0 * np.log10((high + 1e-12) / (low + 1e-12))
+    return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
+
+
+@dataclass(frozen=True)
+class SpeakerStats:
+    """A voice's reference levels: from a neutral reference clip or the take itself."""
+
+    f0_median: float      # semitones re 100 Hz
+    f0_floor: float       # 5th percentile, semitones re 100 Hz
+    energy_median: float  # dB, voiced frames
+    tilt_median: float    # dB, voiced frames
+    energy_max: float     # dB, the loudest frame (pause threshold)
+
+    @classmethod
+    def of(cls, tr: ProsodyTrack, where: str = "audio") -> "SpeakerStats":
+        voiced = tr.f0 > 0
+        if voiced.sum() < 5:
+            raise ProsodyError(f"{where}: no voiced speech found (fewer than 5 voiced 10 ms frames)")
+        st = _semitones(tr.f0[voiced])
+        return cls(float(np.median(st)), float(np.percentile(st, 5)), float(np.median(tr.energy[voiced])),
+                   float(np.median(tr.tilt[voiced])), float(tr.energy.max()))
+
+
+def _count_peaks(env: np.ndarray, min_rise_db: float = 3.0) -> int:
+    """Local maxima of a smoothed energy contour that stand min_rise_db above the dip before them."""
+    if len(env) < 3:
+        return 0
+    smooth = np.convolve(env, np.ones(5) / 5, mode="same")
+    peaks, low = 0, smooth[0]
+    for i in range(1, len(smooth) - 1):
+        low = min(low, smooth[i])
+        if smooth[i] >= smooth[i - 1] and smooth[i] > smooth[i + 1] and smooth[i] - low >= min_rise_db:
+            peaks += 1
+            low = smooth[i]
+    return peaks
+
+
+def window_features(tr: ProsodyTrack, start_s: float, stop_s: float, *, mode: str = "normalised",
+                    speaker: SpeakerStats | None = None, take: SpeakerStats | None = None) -> np.ndarray:
+    """[NUM_FEATURES] for the window [start_s, stop_s) of the track.
+
+    ``take`` holds the whole take's statistics (floor, pause threshold); ``speaker`` the levels
+    the normalised features are relative to (default: the take's).
+    """
+    if mode not in MODES:
+        raise ValueError(f"prosody mode must be one of {', '.join(MODES)}, got {mode!r}")
+    take = take or SpeakerStats.of(tr)
+    speaker = speaker or take
+    a, b = int(start_s / HOP_S), max(int(start_s / HOP_S) + 1, int(round(stop_s / HOP_S)))
+    f0, en, tl = tr.f0[a:b], tr.energy[a:b], tr.tilt[a:b]
+    voiced = f0 > 0
+    speech = en > take.energy_max - SILENCE_DB
+    out = np.zeros(NUM_FEATURES)
+    if voiced.sum() >= 3:
+        st = _semitones(f0[voiced])
+        t = np.nonzero(voiced)[0] * HOP_S
+        level = float(np.median(st))
+        rel = mode != "absolute"
+        out[0] = level - (speaker.f0_median if rel else 0.0)
+        out[1] = level - take.f0_floor
+        out[2] = st.std()
+        out[3] = np.percentile(st, 90) - np.percentile(st, 10)
+        out[4] = np.polyfit(t, st, 1)[0] if np.ptp(t) > 0 else 0.0
+        adjacent = voiced[1:] & voiced[:-1]
+        d = np.abs(np.diff(_semitones(np.maximum(f0, 1e-6))))[adjacent]
+        out[5] = float(d.mean()) if d.size else 0.0
+        out[7] = en[voiced].mean() - (speaker.energy_median if rel else 0.0)
+        out[9] = tl[voiced].mean() - (speaker.tilt_median if mode == "normalised" else 0.0)
+    elif mode == "absolute":
+        out[0] = speaker.f0_median
+    out[6] = voiced.mean()
+    out[8] = en[speech].std() if speech.sum() > 1 else 0.0
+    out[10] = _count_peaks(en) / max(speech.sum() * HOP_S, 0.1)
+    out[11] = 1.0 - speech.mean()
+    return out
+
+
+def reader_windows(duration_s: float, window_s: float, hop_s: float) -> list[tuple[float, float]]:
+    """Windows of window_s every hop_s covering [0, duration_s] (one window if shorter)."""
+    if duration_s <= window_s:
+        return [(0.0, duration_s)]
+    starts = list(np.arange(0.0, duration_s - window_s, hop_s)) + [duration_s - window_s]
+    return [(float(s), float(s) + window_s) for s in starts]

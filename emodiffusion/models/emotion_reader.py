@@ -1,0 +1,133 @@
+"""The emotion reader: what emotion the voice carries, per window, measured apart from the face.
+
+    audio -> prosody.track (F0, energy, tilt every 10 ms)
+          -> windows of ``window_s`` every ``hop_s`` -> prosody.window_features
+          -> standardised (training statistics, saved as buffers) -> small MLP
+          -> probabilities over the nine emotions + an intensity in 0..1, per window
+          -> smoothed over ``smooth_windows`` neighbouring windows -> EmotionTrack
+
+The reader is its own small network (a few thousand weights), trained by
+``tools/train_emotion_reader.py`` and saved next to the default checkpoint as
+``emotion_reader.safetensors`` + ``.json`` (emodiffusion/checkpoint.py). Its design and measured
+accuracy (synthetic held-out voices, and the real clips as counts) are in docs/model.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from emodiffusion.animation import EmotionTrack
+from emodiffusion.audio import prosody
+from emodiffusion.emotions import NUM_EMOTIONS
+
+KIND = "emotion-reader"
+FILE_STEM = "emotion_reader"   # inside a pipeline folder
+
+
+@dataclass
+class ReaderConfig:
+    mode: str = "normalised"   # prosody.MODES
+    window_s: float = 2.0
+    hop_s: float = 0.5
+    hidden: int = 32
+    smooth_windows: int = 3    # moving average over this many windows (odd; 1 = none)
+
+    def validate(self, where: str = "ReaderConfig") -> None:
+        if self.mode not in prosody.MODES:
+            raise ValueError(f"{where}.mode: must be one of {', '.join(prosody.MODES)}, got {self.mode!r}")
+        if not (self.window_s > 0 and 0 < self.hop_s <= self.window_s):
+            raise ValueError(f"{where}: need window_s > 0 and 0 < hop_s <= window_s")
+        if self.smooth_windows < 1 or self.smooth_windows % 2 == 0:
+            raise ValueError(f"{where}.smooth_windows: must be an odd number >= 1, got {self.smooth_windows}")
+
+
+def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
+                  reference: prosody.SpeakerStats | None = None, where: str = "audio"):
+    """(window (start, stop) list, features [N, F]) of one take."""
+    tr = prosody.track(audio, sample_rate)
+    take = prosody.SpeakerStats.of(tr, where)
+    wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
+    x = np.stack([prosody.window_features(tr, a, b, mode=cfg.mode, speaker=reference, take=take) for a, b in wins])
+    return wins, x.astype(np.float32)
+
+
+def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference") -> prosody.SpeakerStats:
+    """A neutral clip of the same voice -> the levels the normalised features are taken against."""
+    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate), where)
+
+
+def smooth(values: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving average over k rows (shorter at the ends, so no padding value leaks in)."""
+    if k <= 1 or len(values) <= 1:
+        return values
+    c = np.cumsum(np.concatenate([np.zeros((1,) + values.shape[1:]), values]), axis=0)
+    n = len(values)
+    lo = np.clip(np.arange(n) - k // 2, 0, n)
+    hi = np.clip(np.arange(n) + k // 2 + 1, 0, n)
+    return (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (values.ndim - 1))
+
+
+class EmotionReader(nn.Module):
+    """Window features [B, F] -> (logits [B, 9], intensity [B] in 0..1)."""
+
+    def __init__(self, cfg: ReaderConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or ReaderConfig()
+        self.cfg.validate()
+        self.register_buffer("feat_mean", torch.zeros(prosody.NUM_FEATURES))
+        self.register_buffer("feat_std", torch.ones(prosody.NUM_FEATURES))
+        h = self.cfg.hidden
+        self.net = nn.Sequential(nn.Linear(prosody.NUM_FEATURES, h), nn.GELU(), nn.Dropout(0.1),
+                                 nn.Linear(h, h), nn.GELU(), nn.Linear(h, NUM_EMOTIONS + 1))
+
+    def set_normaliser(self, x: np.ndarray) -> None:
+        x = torch.as_tensor(x, dtype=torch.float32)
+        self.feat_mean.copy_(x.mean(0))
+        self.feat_std.copy_(x.std(0).clamp_min(1e-3))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.net((x - self.feat_mean) / self.feat_std)
+        return out[:, :NUM_EMOTIONS], torch.sigmoid(out[:, NUM_EMOTIONS])
+
+    @torch.no_grad()
+    def read(self, audio: np.ndarray, sample_rate: int, *, reference: prosody.SpeakerStats | None = None,
+             where: str = "audio") -> EmotionTrack:
+        """The emotion track of one take: window centres, smoothed probabilities and intensity."""
+        self.eval()
+        wins, x = clip_features(audio, sample_rate, self.cfg, reference, where)
+        logits, inten = self(torch.from_numpy(x))
+        probs = smooth(torch.softmax(logits, -1).numpy().astype(np.float64), self.cfg.smooth_windows)
+        inten = smooth(inten.numpy().astype(np.float64), self.cfg.smooth_windows)
+        times = np.array([(a + b) / 2 for a, b in wins])
+        return EmotionTrack(times.astype(np.float32), probs.astype(np.float32), inten.astype(np.float32))
+
+    def save(self, path, *, extra: dict | None = None, overwrite: bool = False) -> None:
+        from emodiffusion.checkpoint import save_module
+
+        save_module(path, self, kind=KIND, config=asdict(self.cfg), extra=extra, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path) -> "EmotionReader":
+        from emodiffusion.checkpoint import CheckpointError, load_module, read_sidecar
+
+        meta = read_sidecar(path, kind=KIND)
+        try:
+            cfg = ReaderConfig(**meta["config"])
+        except TypeError as exc:
+            raise CheckpointError(f"{path}: field 'config' does not fit ReaderConfig ({exc})") from None
+        model = cls(cfg)
+        load_module(path, model, kind=KIND)
+        return model.eval()
+
+
+def load_for_pipeline(folder: str | Path) -> EmotionReader | None:
+    """The reader shipped in a pipeline folder, or None when the folder has none."""
+    from emodiffusion.checkpoint import checkpoint_paths
+
+    stem = Path(folder) / FILE_STEM
+    return EmotionReader.load(stem) if checkpoint_paths(stem)[1].is_file() else None

@@ -1,0 +1,88 @@
+"""Prosodic features (speaker-normalised or absolute) and the emotion reader: shapes, invariances, files."""
+
+import numpy as np
+import pytest
+import torch
+
+from emodiffusion.animation import EmotionTrack
+from emodiffusion.audio import prosody
+from emodiffusion.checkpoint import CheckpointError
+from emodiffusion.emotions import EMOTIONS
+from emodiffusion.models.emotion_reader import EmotionReader, ReaderConfig, smooth
+
+SR = 16000
+
+
+def voice(f0_hz, seconds=3.0, seed=0, glide=2.0):
+    """A harmonic buzz with a slow F0 glide and syllable-like gating: something with a pitch."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * SR)) / SR
+    f = f0_hz * 2 ** (glide * np.sin(2 * np.pi * 0.5 * t) / 12)  # +-glide semitones
+    phase = 2 * np.pi * np.cumsum(f) / SR
+    x = sum(np.sin(k * phase) / k for k in range(1, 8))
+    gate = np.clip(np.sin(2 * np.pi * 3 * t) * 3, 0, 1)
+    return (0.2 * x * gate + 0.001 * rng.standard_normal(t.size)).astype(np.float32)
+
+
+def test_pitch_is_tracked():
+    tr = prosody.track(voice(200.0, glide=0.0), SR)
+    f0 = tr.f0[tr.f0 > 0]
+    assert len(f0) > 100
+    assert abs(np.median(12 * np.log2(f0 / 200.0))) < 0.3
+
+
+def test_normalised_features_ignore_the_speakers_pitch_and_absolute_ones_do_not():
+    low, high = prosody.track(voice(120.0), SR), prosody.track(voice(240.0), SR)  # one octave apart
+    f_abs = [prosody.window_features(tr, 0.5, 2.5, mode="absolute") for tr in (low, high)]
+    f_norm = [prosody.window_features(tr, 0.5, 2.5, mode="normalised") for tr in (low, high)]
+    i = prosody.FEATURE_NAMES.index("f0_level")
+    assert f_abs[1][i] - f_abs[0][i] == pytest.approx(12.0, abs=0.6)
+    assert f_norm[1][i] == pytest.approx(f_norm[0][i], abs=0.6)
+    sd = prosody.FEATURE_NAMES.index("f0_sd")
+    assert f_norm[1][sd] == pytest.approx(f_norm[0][sd], abs=0.3)   # range in semitones: the same
+
+
+def test_a_reference_clip_gives_the_level_back():
+    take, ref = prosody.track(voice(240.0), SR), prosody.track(voice(120.0, seed=1), SR)
+    f = prosody.window_features(take, 0.5, 2.5, mode="normalised", speaker=prosody.SpeakerStats.of(ref))
+    assert f[prosody.FEATURE_NAMES.index("f0_level")] == pytest.approx(12.0, abs=0.8)
+
+
+def test_silence_is_refused_with_a_message():
+    with pytest.raises(prosody.ProsodyError, match="no voiced speech"):
+        prosody.SpeakerStats.of(prosody.track(np.zeros(SR, np.float32), SR), "quiet.wav")
+    with pytest.raises(ValueError, match="prosody mode"):
+        prosody.window_features(prosody.track(voice(200.0), SR), 0, 1, mode="loud")
+
+
+def test_smoothing_is_a_centred_moving_average():
+    x = np.array([[0.0], [3.0], [0.0], [0.0]])
+    assert smooth(x, 3)[:, 0].tolist() == pytest.approx([1.5, 1.0, 1.0, 0.0])
+    assert smooth(x, 1) is x
+
+
+def test_reader_reads_a_track_and_round_trips_its_file(tmp_path):
+    torch.manual_seed(0)
+    reader = EmotionReader(ReaderConfig(hop_s=0.25))
+    track = reader.read(voice(200.0, seconds=4.0), SR)
+    assert track.probabilities.shape == (len(track.times), len(EMOTIONS)) and len(track.times) == 9
+    assert np.allclose(track.probabilities.sum(1), 1.0, atol=1e-5)
+    assert ((track.intensity >= 0) & (track.intensity <= 1)).all()
+    reader.save(tmp_path / "r")
+    again = EmotionReader.load(tmp_path / "r")
+    assert np.array_equal(again.read(voice(200.0, seconds=4.0), SR).probabilities, track.probabilities)
+    with pytest.raises(CheckpointError, match="kind"):
+        from emodiffusion.checkpoint import save_tensors
+        save_tensors(tmp_path / "x", {"a": torch.zeros(1)}, kind="something-else")
+        EmotionReader.load(tmp_path / "x")
+
+
+def test_summary_line_names_each_stretch():
+    p = np.zeros((4, 9), np.float32)
+    p[:2, EMOTIONS.index("angry")] = 0.7
+    p[:2, EMOTIONS.index("neutral")] = 0.3
+    p[2:, EMOTIONS.index("neutral")] = 1.0
+    tr = EmotionTrack(np.array([1.0, 1.5, 3.2, 3.7], np.float32), p, np.array([0.8, 0.8, 0.2, 0.2], np.float32))
+    assert tr.summary() == "angry 0.70 (intensity 0.8), then neutral 1.00 (intensity 0.2) from 3.2 s"
+    with pytest.raises(ValueError, match="emotion track"):
+        EmotionTrack(tr.times, p[:3], tr.intensity)
