@@ -26,6 +26,7 @@ from emodiffusion import fileio, metrics
 from emodiffusion.blendshapes import DEFAULT_REGIONS
 from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
+from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
 from emodiffusion.windowing import default_overlap, join_windows, plan_windows
@@ -73,6 +74,11 @@ def main(argv=None) -> int:
     p.add_argument("--averages", default="", help="also report the mean of K samples (temperature 1) for each K listed")
     p.add_argument("--emotion-given", action="store_true",
                    help="give the pipeline each clip's true emotion and intensity (an emotion-conditioned checkpoint)")
+    p.add_argument("--emotion-read", action="store_true",
+                   help="condition on what the pipeline's emotion reader hears (--emotion auto)")
+    p.add_argument("--evaluator", action="store_true",
+                   help="also train the independent emotion evaluator (seeded) on the train split's ground truth and "
+                        "report its accuracy on the generated upper faces against the ground truth's")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/checkpoint_eval"))
     a = p.parse_args(argv)
     corpus = Corpus(a.corpus)
@@ -91,14 +97,29 @@ def main(argv=None) -> int:
     settings = [(f"temperature {float(x):g}", float(x), 1) for x in a.temperatures.split(",") if x]
     settings += [(f"mean of {int(k)} samples", 1.0, int(k)) for k in a.averages.split(",") if k]
     given = [{"emotion": r.emotion, "intensity": r.intensity} for r in recs] if a.emotion_given else [{}] * len(recs)
+    if a.emotion_given and a.emotion_read:
+        p.error("--emotion-given and --emotion-read exclude each other")
     if a.emotion_given:
         settings = [(label + ", emotion given", temp, average) for label, temp, average in settings]
+    if a.emotion_read:
+        given = [{"emotion": "auto"}] * len(recs)
+        settings = [(label + ", emotion read", temp, average) for label, temp, average in settings]
+    evaluator = None
+    if a.evaluator:
+        from emodiffusion.models.evaluator import train_evaluator
+
+        evaluator = train_evaluator(corpus)
+        labelled = [i for i, r in enumerate(recs) if r.emotion is not None]
+        read_acc = lambda seqs: float(np.mean([evaluator.classify(seqs[i]) == EMOTIONS.index(recs[i].emotion)
+                                               for i in labelled]))
     for label, temp, average in settings:
         per_seed = []
         for seed in range(a.seeds if temp > 0 else 1):  # temperature 0 does not depend on the seed
             preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp, average=average, **kw)
                      for au, g, kw in zip(audios, gts, given)]
             per_seed.append(region_errors(preds, gts))
+            if evaluator is not None:
+                per_seed[-1]["evaluator_acc"] = read_acc(preds)
         pipelines[label] = {k: metrics.mean_interval([s[k] for s in per_seed]) for k in per_seed[0]}
     base = MeanFaceBaseline.fit(corpus)
     floor = region_errors([base.predict(au, g.shape[0], record=r) for au, g, r in zip(audios, gts, recs)], gts)
@@ -110,6 +131,11 @@ def main(argv=None) -> int:
               "vae_reconstruction": vae, "pipeline": pipelines, "mean_face": floor, "mean_face_per_intensity": floor_cells,
               "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
     keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]
+    if evaluator is not None:
+        result["evaluator_acc_ground_truth"] = read_acc(gts)
+        keys.append("evaluator_acc")
+        for row in (vae, floor, floor_cells):
+            row.setdefault("evaluator_acc", float("nan"))
     lines = [f"# Checkpoint on {a.corpus} ({a.split}, {len(recs)} clips)", "",
              "| | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys),
              "| VAE reconstruction | " + " | ".join(f"{vae[k]:.4f}" for k in keys) + " |",
@@ -120,6 +146,8 @@ def main(argv=None) -> int:
              "| per-emotion-and-intensity mean face (true labels) | " + " | ".join(f"{floor_cells[k]:.4f}" for k in keys) + " |",
              "",
              f"{result['machine']}; {result['seconds']:.0f} s."]
+    if evaluator is not None:
+        lines.insert(-1, f"Evaluator accuracy on the ground truth: {result['evaluator_acc_ground_truth']:.3f}.\n")
     fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)
     fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
     print("\n".join(lines))

@@ -48,6 +48,9 @@ class PipelineSettings:
     silence_gate: bool = True
     silence_floor_db: float = -50.0
     batch_windows: int = 16         # windows generated together
+    # Classifier-free guidance on the emotion when one is given or read (None: the checkpoint's
+    # diffusion.guidance_scale). Above 1 the condition outweighs what the audio alone suggests.
+    guidance_scale: float | None = None
     trained_on: dict = field(default_factory=dict)   # corpus, command, date: for the record
 
     @classmethod
@@ -167,7 +170,8 @@ class EmoDiffusionPipeline:
                 kw = {"emotion": torch.from_numpy(cond[0][b:b + len(chunk)]).float(),
                       "intensity": torch.from_numpy(cond[1][b:b + len(chunk)]).float()}
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
-                                       steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
+                                       steps=steps or s.steps, generator=gen,
+                                       guidance_scale=s.guidance_scale if guidance_scale is None else guidance_scale,
                                        temperature=s.temperature if temperature is None else temperature,
                                        average=s.average if average is None else average, **kw)
             y = y.float().cpu().numpy()
