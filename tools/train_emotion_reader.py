@@ -185,6 +185,9 @@ def main(argv=None) -> int:
     ap.add_argument("--world-lj", action="store_true", help="add WORLD renditions of the LJ Speech clips")
     ap.add_argument("--no-synth", action="store_true", help="train on the WORLD clips only")
     ap.add_argument("--reference", action="store_true", help="levels re a neutral clip of the same voice")
+    ap.add_argument("--smooth", type=int, default=7,
+                    help="windows the read probabilities are averaged over (odd); 7 = 3.5 s, longer than a phrase's "
+                         "declination, which a shorter span reads as an emotion change (docs/model.md)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--cache", default="/tmp/emotion-reader-cache", help="prosody tracks are cached here")
@@ -193,7 +196,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     t0 = time.time()
-    cfg = ReaderConfig(mode=a.mode)
+    cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth)
+    cfg.validate("--mode/--smooth")
     cache = Path(a.cache)
     corpus = Corpus(a.corpus)
     recs = [r for s in ("train", "test") for r in corpus.split(s)]
