@@ -6,6 +6,9 @@
       -> windows joined by a crossfade (``join_windows``); mouth brought to rest in silence
          (``silence_gate``)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
+    the emotion reader (models/emotion_reader.py), when the folder ships one, reads the voice's
+    emotion per window -> Animation.emotion; with ``emotion="auto"`` or a blend it conditions
+    the denoisers (emodiffusion/emotion_steering.py)
 
 Frames are on the model's own grid (``model.audio.fps``, 25 for the shipped one). Windows: the
 model is trained on windows of ``window`` frames; longer audio is cut into windows that overlap
@@ -16,7 +19,8 @@ by the larger of the two windows' own frame-to-frame changes plus |a - b| * max_
 which for a 25-frame overlap is at most 6.3 % of the difference between the two windows there.
 
 A pipeline folder holds ``emodiffusion.safetensors`` + ``emodiffusion.json`` (the model) and
-``pipeline.json`` (the inference settings below); ``from_pretrained`` / ``save_pretrained`` round
+``pipeline.json`` (the inference settings below), optionally ``emotion_reader.safetensors`` +
+``.json``; ``from_pretrained`` / ``save_pretrained`` round
 trip it.
 """
 
@@ -33,7 +37,8 @@ from emodiffusion import fileio
 from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
-from emodiffusion.emotions import EMOTIONS, normalize_emotion
+from emodiffusion.emotion_steering import NO_EMOTION, condition, parse_emotion
+from emodiffusion.emotions import EMOTIONS
 from emodiffusion.timing import WINDOW_FRAMES, default_overlap
 
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
@@ -169,6 +174,9 @@ class PipelineSettings:
     silence_gate: bool = True
     silence_floor_db: float = -50.0
     batch_windows: int = 16             # windows generated together
+    # Classifier-free guidance on the emotion when one is given or read (None: the checkpoint's
+    # diffusion.guidance_scale). Above 1 the condition outweighs what the audio alone suggests.
+    guidance_scale: float | None = None
     trained_on: dict = field(default_factory=dict)   # corpus, command, date: for the record
 
     def __post_init__(self):
@@ -189,8 +197,10 @@ class PipelineSettings:
 
 
 class EmoDiffusionPipeline:
-    def __init__(self, model, settings: PipelineSettings | None = None, device: str | torch.device = "cpu"):
+    def __init__(self, model, settings: PipelineSettings | None = None, device: str | torch.device = "cpu",
+                 reader=None):
         self.model = model.to(device).eval()
+        self.reader = reader  # models.emotion_reader.EmotionReader or None
         self.settings = settings or PipelineSettings()
         self.device = torch.device(device)
 
@@ -218,7 +228,10 @@ class EmoDiffusionPipeline:
                 settings = PipelineSettings.from_json(json.loads(settings_path.read_text()), str(settings_path))
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{settings_path}: not valid JSON ({exc})") from None
-        return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device)
+        from emodiffusion.models.emotion_reader import load_for_pipeline
+
+        return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device,
+                   reader=load_for_pipeline(folder))
 
     @classmethod
     def from_run(cls, run_dir: str | Path, *, window_frames: int | None = None, **settings) -> "EmoDiffusionPipeline":
@@ -244,6 +257,10 @@ class EmoDiffusionPipeline:
         save_module(folder / MODEL_STEM, self.model, kind="emodiffusion", config=self.model.cfg.to_json(),
                     extra={"window_frames": self.settings.window_frames}, overwrite=overwrite)
         fileio.write_json(folder / PIPELINE_JSON, asdict(self.settings), overwrite=overwrite)
+        if self.reader is not None:
+            from emodiffusion.models.emotion_reader import FILE_STEM
+
+            self.reader.save(folder / FILE_STEM, overwrite=overwrite)
         return folder
 
     # ---------------------------------------------------------------- inference
@@ -258,28 +275,38 @@ class EmoDiffusionPipeline:
         return resample(mono, sample_rate, self.sample_rate)
 
     def emotion_condition(self, emotion: str | None, intensity: float | None) -> tuple[int, float] | None:
-        """(emotion index, intensity) for the model, or None without an emotion."""
+        """(emotion index, intensity) of a given emotion for ``generate_pieces``, or None without one
+        (emodiffusion.stream; a read or blended emotion needs the whole-file reader)."""
         if emotion is None and intensity is None:
             return None
+        request = parse_emotion(emotion, intensity)
+        if request.mode == "none":
+            return None
+        if request.mode != "given":
+            raise ValueError(f"--emotion {emotion}: give an emotion NAME here (auto and blends read the whole file)")
         if not self.model.cfg.denoiser.emotion_conditioning:
             raise ValueError("this checkpoint was trained without emotion conditioning: "
                              "--emotion/--intensity need a model trained with denoiser.emotion_conditioning=true")
-        if emotion is None:
-            raise ValueError("--intensity needs --emotion")
-        level = 1.0 if intensity is None else float(intensity)
-        if not 0.0 <= level <= 1.0:
-            raise ValueError(f"intensity must be in 0..1, got {intensity}")
-        return EMOTIONS.index(normalize_emotion(emotion)), level
+        return EMOTIONS.index(request.emotion), 1.0 if request.intensity is None else request.intensity
 
     @torch.no_grad()
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float | None = None, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
                  average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
-                 sampled_blinks: bool = False) -> Animation:
-        """An Animation at ``fps`` (default: the model's frame rate). ``sampled_blinks``: for a
-        central animation (temperature 0 or average > 1), whose eyelids average the blinks away,
-        take the eyeBlink channels from a temperature-1 draw (same seed)."""
+                 sampled_blinks: bool = False, reference=None, read_emotion: bool = True) -> Animation:
+        """An Animation at ``fps`` (default: the model's frame rate).
+
+        ``emotion``: None (audio only), "auto" (what the reader heard), a name, or "name:weight"
+        (a blend with what was read; emotion_steering). ``reference``: a neutral clip of the same
+        voice (path or array at the model's rate) the reader takes the voice's levels from.
+        ``read_emotion``: read the voice's emotion into ``Animation.emotion`` even when it does not
+        steer. ``sampled_blinks``: for a central animation (temperature 0 or average > 1), whose
+        eyelids average the blinks away, take the eyeBlink channels from a temperature-1 draw."""
+        request = NO_EMOTION if emotion is None and intensity is None else parse_emotion(emotion, intensity)
+        if request.mode != "none" and not self.model.cfg.denoiser.emotion_conditioning:
+            raise ValueError("this checkpoint was trained without emotion conditioning: --emotion needs a model "
+                             "trained with denoiser.emotion_conditioning=true (or --emotion none)")
         audio = self.load(source, sample_rate, max_duration=max_duration)
         sr, model_fps, s = self.sample_rate, self.fps, self.settings
         spf = self.model.audio_encoder.samples_per_frame
@@ -287,15 +314,23 @@ class EmoDiffusionPipeline:
         at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
         padded = np.pad(audio, (0, max(0, at(frames) - len(audio))))
-        condition = self.emotion_condition(emotion, intensity)
+        track = self.read_emotion(audio, source, reference, max_duration) if (read_emotion or request.needs_reader) else None
+        if track is None and request.mode == "auto":
+            request = NO_EMOTION  # nothing voiced to read: audio only
+        cond = condition(request, track, np.array([(w.start + w.length / 2) / model_fps for w in windows]))
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):
             chunk = windows[b:b + s.batch_windows]
+            part = None
+            if request.mode == "given":  # hard labels: exactly the training-time condition
+                part = (EMOTIONS.index(request.emotion), cond[1][b:b + len(chunk)])
+            elif cond is not None:       # soft weights over the label embeddings, per window
+                part = (cond[0][b:b + len(chunk)], cond[1][b:b + len(chunk)])
             outputs += self.generate_pieces([padded[at(w.start):at(w.stop)] for w in chunk], generator=gen,
                                             frames=[w.length for w in chunk], steps=steps,
                                             guidance_scale=guidance_scale, temperature=temperature,
-                                            average=average, emotion=condition)
+                                            average=average, emotion=part)
         values = join_windows(windows, outputs, frames)
         if s.silence_gate:
             env = speech_envelope(audio, spf, frames=frames)
@@ -308,24 +343,44 @@ class EmoDiffusionPipeline:
         t = s.temperature if temperature is None else temperature
         if sampled_blinks and (t == 0 or (s.average if average is None else average) > 1):
             blinks = [MODEL_51.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
-            draw = self(audio, sr, steps=steps, seed=seed, emotion=emotion, intensity=intensity,
-                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None)
+            draw = self(audio, sr, steps=steps, seed=seed, emotion=emotion, intensity=intensity, reference=reference,
+                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None,
+                        read_emotion=False)
             values[:, blinks] = draw.values[:, blinks]
         fps = model_fps if fps is None else float(fps)
         if fps != model_fps:
             values = resample_linear(values, model_fps, fps, max(1, int(round(len(audio) / sr * fps))))
-        return Animation(values.astype(np.float32), fps, clamped=clamped, clamp_excess=excess)
+        return Animation(values.astype(np.float32), fps, clamped=clamped, clamp_excess=excess, emotion=track)
+
+    def read_emotion(self, audio: np.ndarray, source=None, reference=None,
+                     max_duration: float | None = DEFAULT_MAX_DURATION):
+        """The reader's EmotionTrack of ``audio`` (at the model's rate); None without a reader or voiced speech."""
+        from emodiffusion.audio.prosody import ProsodyError
+        from emodiffusion.models.emotion_reader import reference_stats
+
+        if self.reader is None:
+            return None
+        ref = None
+        if reference is not None:  # a path, or an array at the model's rate
+            is_path = isinstance(reference, (str, Path))
+            ref_audio = self.load(reference, None if is_path else self.sample_rate, max_duration=max_duration)
+            ref = reference_stats(ref_audio, self.sample_rate, where=str(reference) if is_path else "reference audio")
+        try:
+            return self.reader.read(audio, self.sample_rate, reference=ref,
+                                    where=str(source) if isinstance(source, (str, Path)) else "audio")
+        except ProsodyError:
+            return None
 
     @torch.no_grad()
     def generate_pieces(self, pieces: list[np.ndarray], *, generator: torch.Generator, frames: list[int] | None = None,
                         steps: int | None = None, guidance_scale: float | None = None,
                         temperature: float | None = None, average: int | None = None,
-                        emotion: tuple[int, float] | None = None) -> list[np.ndarray]:
+                        emotion: tuple | None = None) -> list[np.ndarray]:
         """One model call for audio pieces at the model's rate -> [frames_i, 51] per piece.
 
         The offline pipeline passes its windows here, emodiffusion.stream its sliding windows.
-        ``frames``: each piece's frame count (default: its whole frames); ``emotion``: what
-        ``emotion_condition`` returned.
+        ``frames``: each piece's frame count (default: its whole frames); ``emotion``: None, or
+        (label or labels [n] or soft weights [n, 9], intensity or intensities [n]).
         """
         s, spf = self.settings, self.model.audio_encoder.samples_per_frame
         frames = frames or [int(len(p) // spf) for p in pieces]
@@ -335,10 +390,13 @@ class EmoDiffusionPipeline:
             batch[i, : len(p)] = torch.from_numpy(np.asarray(p, dtype=np.float32))
         kw = {}
         if emotion is not None:
-            kw = {"emotion": torch.full((len(pieces),), emotion[0], dtype=torch.long),
-                  "intensity": torch.full((len(pieces),), emotion[1])}
+            emo, level = np.asarray(emotion[0]), np.broadcast_to(np.asarray(emotion[1], np.float32), (len(pieces),))
+            kw = {"emotion": torch.full((len(pieces),), int(emo), dtype=torch.long) if emo.ndim == 0
+                  else torch.from_numpy(emo.astype(np.int64 if emo.ndim == 1 else np.float32)),
+                  "intensity": torch.from_numpy(level.copy())}
         y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=max(frames),
-                                   steps=steps or s.steps, generator=generator, guidance_scale=guidance_scale,
+                                   steps=steps or s.steps, generator=generator,
+                                   guidance_scale=s.guidance_scale if guidance_scale is None else guidance_scale,
                                    temperature=s.temperature if temperature is None else temperature,
                                    average=s.average if average is None else average, **kw)
         y = y.float().cpu().numpy()
@@ -352,7 +410,7 @@ class EmoDiffusionPipeline:
                 emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
         """[frames, 51] for ``audio`` at the model's rate: the last frame held (or frames cut) to match."""
         y = self(audio, self.sample_rate, seed=seed, steps=steps, temperature=temperature, average=average,
-                 emotion=emotion, intensity=intensity).values
+                 emotion=emotion, intensity=intensity, read_emotion=emotion is not None).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

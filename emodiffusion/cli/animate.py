@@ -9,13 +9,16 @@ from typing import List, Optional
 import typer
 
 from emodiffusion.cli.common import Force, FormatOpt, Output, OutFps, format_name
-from emodiffusion.emotions import EMOTIONS, normalize_emotion
+from emodiffusion.emotions import EMOTIONS
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
 DEFAULT_FORMAT = "livelinkface-csv"
 #: A generated value this far outside 0..1 is one a rig shows; nearer ones are clamped quietly
 #: (measured on the shipped checkpoint: docs/exports.md, "Clamping").
 CLAMP_NOTE_BEYOND = 0.05
+#: What ``--emotion`` does unless told: audio only, chosen by measurement (docs/model.md, "Steering by the read
+#: emotion, measured"): steering by the read emotion did not do better. The emotion is read and reported anyway.
+DEFAULT_EMOTION = "none"
 
 
 def output_paths(inputs: list[Path], out: Path, fmt: str) -> list[Path]:
@@ -46,6 +49,18 @@ def _check_fps(fps: float | None, fmt: str) -> None:
                          "(60 or 30 as the app records)")
 
 
+def _steered_by(emotion: str, intensity, track) -> str:
+    key = emotion.strip().lower()
+    if key in ("none", "off") or (key == "auto" and track is None):
+        return "audio only"
+    if key == "auto":
+        return "the emotion heard"
+    if ":" in key:
+        name, w = key.split(":", 1)
+        return f"{name} blended with the emotion heard (weight {float(w):g})"
+    return f"{key} (intensity {1.0 if intensity is None else intensity:g})"
+
+
 def animate_command(
     audio: List[Path] = typer.Argument(..., help="speech files (WAV, FLAC, MP3, MOV/MP4 audio tracks; any rate, mono or stereo)"),
     output: Output = ...,
@@ -58,9 +73,12 @@ def animate_command(
                                                 "0 one central animation (its blinks come from a sampled draw)"),
     average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central "
                                           "animation (lowest error; its blinks come from a sampled draw)"),
-    emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion, one of: " + ", ".join(EMOTIONS)
-                                          + " (needs an emotion-conditioned checkpoint)"),
-    intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
+    emotion: str = typer.Option(DEFAULT_EMOTION, "--emotion", help="auto (what the voice carries, read per window), none "
+                                "(audio only), NAME (override; one of " + ", ".join(EMOTIONS) + "), or NAME:WEIGHT (a "
+                                "blend with what was read, e.g. angry:0.6)"),
+    intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion NAME or NAME:WEIGHT (default 1)"),
+    reference: Optional[Path] = typer.Option(None, "--reference", help="a neutral clip of the same voice: the emotion "
+                                             "reader takes the voice's pitch and energy levels from it"),
     track_path: Optional[str] = typer.Option(None, "--track-path", help="audio2face-json only: the audio file named "
                                              "in trackPath (default: the input)"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
@@ -85,7 +103,11 @@ def animate_command(
         raise ValueError(f"--track-path applies to --format audio2face-json (a2f) only, not {name}")
     if force and skip_existing:
         raise ValueError("--force replaces existing outputs, --skip-existing keeps them: pick one")
-    normalize_emotion(emotion, where="--emotion")   # before any audio is read or model loaded
+    from emodiffusion.emotion_steering import parse_emotion
+
+    request = parse_emotion(emotion, intensity)   # before any audio is read or model loaded
+    if reference is not None and not reference.is_file():
+        raise FileNotFoundError(f"--reference {reference}: no such file")
     jobs = list(zip(audio, output_paths(audio, output, name)))
     existing = [dst for _, dst in jobs if dst.exists()]
     if existing and not (force or skip_existing):   # refuse before spending any time on generation
@@ -101,11 +123,22 @@ def animate_command(
         pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
     except (FileNotFoundError, ValueError) as exc:
         raise ValueError(f"cannot load the checkpoint {checkpoint}: {exc}") from None
+    if pipe.reader is None and request.needs_reader:
+        if emotion != DEFAULT_EMOTION:
+            raise ValueError(f"--emotion {emotion}: {checkpoint} has no emotion reader (emotion_reader.safetensors); "
+                             "use --emotion none or --emotion NAME")
+        emotion = "none"
+    if request.mode != "none" and not pipe.model.cfg.denoiser.emotion_conditioning:
+        if emotion != DEFAULT_EMOTION:
+            raise ValueError(f"--emotion {emotion}: {checkpoint} was trained without emotion conditioning; "
+                             "use --emotion none")
+        emotion = "none"
     failures = 0
     for src, dst in jobs:
         try:
-            anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
-                        temperature=temperature, average=average, sampled_blinks=True)
+            anim = pipe(src, steps=steps, seed=seed, emotion=None if emotion == "none" else emotion,
+                        intensity=intensity, max_duration=max_duration, temperature=temperature, average=average,
+                        reference=reference, sampled_blinks=True)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1
@@ -113,6 +146,8 @@ def animate_command(
         opts = {"track_path": track_path if track_path is not None else str(src)} if name == "audio2face-json" else {}
         res = write_animation(anim, dst, name, overwrite=force, out_fps=fps, **opts)
         typer.echo(f"{src} -> {res.path} ({res.frames} frames at {res.fps:g} fps, {anim.duration:.2f} s)")
+        heard = anim.emotion.summary() if anim.emotion is not None else "not read (no reader, or no voiced speech)"
+        typer.echo(f"  emotion heard: {heard}; face steered by: {_steered_by(emotion, intensity, anim.emotion)}")
         if anim.clamp_excess > CLAMP_NOTE_BEYOND:
             typer.echo(f"  note: model output up to {anim.clamp_excess:.2f} outside 0..1 was clamped into range "
                        f"({anim.clamped} value(s) outside; a rig shows a difference above {CLAMP_NOTE_BEYOND:g})")

@@ -91,9 +91,9 @@ def _rounded(a: np.ndarray) -> list:
 
 
 def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False, timecodes=None,
-                     timecode_fps=None) -> list[str]:
+                     timecode_fps=None, emotion=None) -> list[str]:
     """{"format", "version", "fps", "names" (51 camelCase), "frames" [[51 weights], ...]}, and
-    optionally "rotations" and a take's "timecodes" (with "timecodeFps")."""
+    optionally "rotations", a take's "timecodes" (with "timecodeFps") and the "emotion" track."""
     doc = {"format": ARKIT_JSON_FORMAT, "version": 1, "fps": float(fps), "names": list(MODEL_51),
            "numFrames": len(values), "frames": _rounded(values)}
     if rotations is not None:
@@ -101,6 +101,10 @@ def write_arkit_json(path, values, fps, *, rotations=None, overwrite=False, time
         doc["rotations"] = _rounded(rotations)
     if timecodes is not None:
         doc["timecodes"], doc["timecodeFps"] = list(timecodes), float(timecode_fps)
+    if emotion is not None:
+        from emodiffusion.export import emotion_track
+
+        doc["emotion"] = emotion_track.to_json(emotion)
     fileio.write_json(path, doc, overwrite=overwrite, indent=None)
     return []
 
@@ -125,13 +129,18 @@ def write_npy(path, values, fps, *, rotations=None, overwrite=False) -> list[str
     return notes
 
 
-def write_npz(path, values, fps, *, rotations=None, overwrite=False, timecodes=None, timecode_fps=None) -> list[str]:
+def write_npz(path, values, fps, *, rotations=None, overwrite=False, timecodes=None, timecode_fps=None,
+              emotion=None) -> list[str]:
     arrays = {"values": values.astype(np.float32), "names": np.array(MODEL_51), "fps": np.float64(fps)}
     if rotations is not None:
         arrays["rotations"] = rotations.astype(np.float32)
         arrays["rotation_names"] = np.array(LIVE_LINK_ROTATIONS)
     if timecodes is not None:
         arrays["timecodes"], arrays["timecode_fps"] = np.array(timecodes), np.float64(timecode_fps)
+    if emotion is not None:
+        from emodiffusion.export import emotion_track
+
+        arrays.update(emotion_track.to_npz(emotion))
     with fileio.atomic_path(path, overwrite=overwrite) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)
@@ -182,8 +191,11 @@ def format_for_path(path) -> str:
                       f"name one of {', '.join(FORMATS)} (--format)")
 
 
+EMOTION_FORMATS = ("arkit-json", "npz")   # the formats that carry an emotion track
+
+
 def export_animation(values51, fps, path, format: str | None = None, *, rotations=None, overwrite: bool = False,
-                     out_fps: float | None = None, clip: bool = False, timecodes=None, timecode_fps=None,
+                     out_fps: float | None = None, clip: bool = False, timecodes=None, timecode_fps=None, emotion=None,
                      **opts) -> ExportResult:
     """Write a [T, 51] animation (model51 order) at ``fps`` to ``path`` in ``format``.
 
@@ -193,6 +205,8 @@ def export_animation(values51, fps, path, format: str | None = None, *, rotation
     ``timecodes`` (at ``timecode_fps``) a take's own, for the formats that carry them. ``opts``
     are the format's own options (``track_path`` for audio2face-json, ``timecode_start`` for
     livelinkface-csv, ``head`` for glb).
+    ``emotion`` (an animation.EmotionTrack) is written by arkit-json and npz; other formats say
+    in a note that they leave it out.
     """
     name = format if format is not None else format_for_path(path)
     if name not in FORMATS:
@@ -229,11 +243,16 @@ def export_animation(values51, fps, path, format: str | None = None, *, rotation
     fileio.check_writable(path, overwrite)   # refuse before any work
     module_name, func_name = spec.writer.split(":")
     writer = getattr(importlib.import_module(module_name), func_name)
+    if emotion is not None and name in EMOTION_FORMATS:
+        opts = {**opts, "emotion": emotion}
+    elif emotion is not None:
+        notes.append(f"emotion track not stored: {name} has no place for it (use json or npz)")
     notes += writer(Path(path), values, target_fps, rotations=rot, overwrite=overwrite, **opts)
     return ExportResult(Path(path), name, len(values), target_fps, notes)
 
 
 def write_animation(anim: Animation, path, format: str | None = None, **kwargs) -> ExportResult:
-    """``export_animation`` of an Animation, carrying its rotations and timecodes."""
+    """``export_animation`` of an Animation, carrying its rotations, timecodes and emotion track."""
     return export_animation(anim.values, anim.fps, path, format, rotations=anim.rotations,
-                            timecodes=anim.timecodes, timecode_fps=anim.timecode_fps, **kwargs)
+                            timecodes=anim.timecodes, timecode_fps=anim.timecode_fps, emotion=anim.emotion,
+                            **kwargs)

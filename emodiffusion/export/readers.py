@@ -63,8 +63,19 @@ def _read_npz(path: Path) -> Animation:
         rotations = z["rotations"].astype(np.float32) if "rotations" in z.files else None
         timecodes = tuple(str(t) for t in z["timecodes"]) if "timecodes" in z.files else None
         tc_fps = float(z["timecode_fps"]) if "timecode_fps" in z.files else None
+        emotion = _emotion(lambda t: t.from_npz(z, str(path)))
         return Animation(values.astype(np.float32), float(z["fps"]), rotations, "npz",
-                         timecodes=timecodes, timecode_fps=tc_fps)
+                         timecodes=timecodes, timecode_fps=tc_fps, emotion=emotion)
+
+
+def _emotion(read):
+    """An emotion track read by ``read(export.emotion_track)``, its errors as ExportError."""
+    from emodiffusion.export import emotion_track
+
+    try:
+        return read(emotion_track)
+    except emotion_track.EmotionTrackError as exc:
+        raise ExportError(str(exc)) from None
 
 
 def _json_matrix(rows, width: int, where: str) -> np.ndarray:
@@ -112,9 +123,10 @@ def _read_json(path: Path) -> Animation:
     timecodes = doc.get("timecodes")
     if timecodes is not None and (not isinstance(timecodes, list) or len(timecodes) != len(values)):
         raise ExportError(f"{path}: field 'timecodes' must list one timecode per frame ({len(values)})")
+    emotion = _emotion(lambda t: t.from_json(doc["emotion"], f"{path}: emotion")) if "emotion" in doc else None
     return Animation(reorder(values, names, where=f"{path}: names"), float(_require(doc, "fps", str(path))),
                      rotations, "arkit-json", timecodes=None if timecodes is None else tuple(map(str, timecodes)),
-                     timecode_fps=doc.get("timecodeFps"))
+                     timecode_fps=doc.get("timecodeFps"), emotion=emotion)
 
 
 def _reorder_rotations(rot: np.ndarray, names, where: str) -> np.ndarray:
