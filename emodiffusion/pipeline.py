@@ -314,10 +314,11 @@ class EmoDiffusionPipeline:
         at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
         padded = np.pad(audio, (0, max(0, at(frames) - len(audio))))
-        track = self.read_emotion(audio, source, reference, max_duration) if (read_emotion or request.needs_reader) else None
+        track = self.read_emotion(audio, source, reference, max_duration) if (read_emotion or (request is not NO_EMOTION and request.needs_reader)) else None
         if track is None and request.mode == "auto":
             request = NO_EMOTION  # nothing voiced to read: audio only
-        cond = condition(request, track, np.array([(w.start + w.length / 2) / model_fps for w in windows]))
+        cond = None if request.mode == "none" else condition(
+            request, track, np.array([(w.start + w.length / 2) / model_fps for w in windows]))
         gen = torch.Generator().manual_seed(int(seed))
         outputs: list[np.ndarray] = []
         for b in range(0, len(windows), s.batch_windows):

@@ -47,13 +47,32 @@ def test_module_counter_sees_what_runs():
     assert ran == ["metrics.py"]
 
 
-@pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
-def test_the_shipped_pipeline_runs_in_at_most_six_modules(tmp_path):
-    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
+#: The emotion reader runs beside that path: it reads the voice's emotion into Animation.emotion
+#: (reported; it steers the face only with emotion="auto" or a blend). Its own modules:
+READER = {"models/emotion_reader.py", "audio/prosody.py", "animation.py"}
+
+
+def _speech(tmp_path):
     t = np.arange(24000) / 16000
     wav = tmp_path / "speech.wav"
     sf.write(wav, (0.3 * np.sin(2 * np.pi * 180 * t) * (np.sin(2 * np.pi * 2 * t) > 0)).astype(np.float32), 16000)
-    ran = modules_run(lambda: pipe(wav, steps=2))
+    return wav
+
+
+@pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
+def test_the_shipped_pipeline_runs_in_at_most_six_modules(tmp_path):
+    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
+    ran = modules_run(lambda: pipe(_speech(tmp_path), steps=2, read_emotion=False))
     assert ran[0] == "pipeline.py" and "audio/loading.py" in ran
     path = counted(ran)
     assert len(path) <= MAX_MODULES, f"{len(path)} modules on the inference path: {path}"
+
+
+@pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
+def test_reading_the_emotion_adds_only_the_readers_modules(tmp_path):
+    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
+    assert pipe.reader is not None
+    wav = _speech(tmp_path)
+    plain = set(counted(modules_run(lambda: pipe(wav, steps=2, read_emotion=False))))
+    read = set(counted(modules_run(lambda: pipe(wav, steps=2))))
+    assert plain <= read and read - plain <= READER, f"the reader ran {sorted(read - plain)}"
