@@ -10,9 +10,9 @@ import typer
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "weights" / "default"
 
-#: What ``--emotion`` does unless told: audio only, chosen by measurement (docs/model.md, "Steering by the read
-#: emotion, measured"): steering by the read emotion did not do better. The emotion is read and reported anyway.
-DEFAULT_EMOTION = "none"
+#: What ``--emotion`` does unless told: steer by the emotion read, chosen by measurement (docs/model.md,
+#: "Steering by the read emotion, measured": better than audio only on every synthetic-test figure).
+DEFAULT_EMOTION = "auto"
 
 FORMAT_SUFFIX = {"csv": ".csv", "npy": ".npy", "json": ".json", "npz": ".npz", "glb": ".glb", "a2f": ".json"}
 FORMAT_NAME = {"csv": "livelinkface-csv", "npy": "npy", "json": "arkit-json", "npz": "npz", "glb": "glb",
