@@ -16,8 +16,10 @@ DEFAULT_FORMAT = "livelinkface-csv"
 #: A generated value this far outside 0..1 is one a rig shows; nearer ones are clamped quietly
 #: (measured on the shipped checkpoint: docs/exports.md, "Clamping").
 CLAMP_NOTE_BEYOND = 0.05
-#: What ``--emotion`` does unless told: audio only, chosen by measurement (docs/model.md, "Steering by the read
-#: emotion, measured"): steering by the read emotion did not do better. The emotion is read and reported anyway.
+#: What ``--emotion`` does unless told: audio only; the emotion is read and reported anyway. Real
+#: voices decide (docs/model.md, "Steering by the read emotion, measured"): ``auto`` is better on
+#: the synthetic test split, but the reader is right on 1 of 5 real emotional clips and steering by
+#: it turned the angry clips' faces less angry (1 of 4 pairs against 3 of 4 from audio alone).
 DEFAULT_EMOTION = "none"
 
 
