@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from emodiffusion.timing import FPS
+
 # Rounding slack so that a source sample at exactly k / fps (up to float error) counts as reaching k.
 _EPS = 1e-6
 
@@ -35,7 +37,7 @@ def _check_times(times: np.ndarray) -> np.ndarray:
     return times
 
 
-def resample_to_grid(times: np.ndarray, values: np.ndarray, fps: float = 25.0) -> np.ndarray:
+def resample_to_grid(times: np.ndarray, values: np.ndarray, fps: float = FPS) -> np.ndarray:
     """Linear interpolation of ``values`` [N, C] (sampled at ``times`` [N], seconds, starting at 0)
     onto the grid k / fps; returns [T, C] float32 with T = grid_frame_count(times[-1], fps)."""
     times = _check_times(times)
@@ -55,7 +57,7 @@ def resample_to_grid(times: np.ndarray, values: np.ndarray, fps: float = 25.0) -
     return out.astype(np.float32)
 
 
-def gap_frames(times: np.ndarray, fps: float = 25.0, gap_seconds: float = GAP_SECONDS) -> list[list[int]]:
+def gap_frames(times: np.ndarray, fps: float = FPS, gap_seconds: float = GAP_SECONDS) -> list[list[int]]:
     """Grid frames that fall inside stretches of more than ``gap_seconds`` without a source sample
     (dropped rows, tracking loss): [[first_frame, last_frame], ...], both inclusive.
 
