@@ -17,14 +17,7 @@ FAKE_MICROPHONE = ("--use-fake-device-for-media-stream", "--use-fake-ui-for-medi
 
 @pytest.fixture(scope="module")
 def driver():
-    pytest.importorskip("selenium", reason="selenium is not installed (pip install -e '.[dev]')")
-    for reason in (support.ensure_vendor(), support.ensure_chromium()):
-        if reason:
-            pytest.skip(reason)
-    mp = pytest.MonkeyPatch()
-    mp.setattr(support, "CHROMIUM_FLAGS", support.CHROMIUM_FLAGS + FAKE_MICROPHONE)
-    drv = support.start_chromium()
-    mp.undo()
+    drv = support.browser_or_skip(FAKE_MICROPHONE)
     yield drv
     support.stop_chromium(drv)
 

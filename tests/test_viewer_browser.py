@@ -25,11 +25,7 @@ TOL = 1e-4  # float32 influences against the file's 6-decimal values
 
 @pytest.fixture(scope="module")
 def driver():
-    pytest.importorskip("selenium", reason="selenium is not installed (pip install -e '.[dev]')")
-    for reason in (support.ensure_vendor(), support.ensure_chromium()):
-        if reason:
-            pytest.skip(reason)
-    drv = support.start_chromium()
+    drv = support.browser_or_skip()
     yield drv
     support.stop_chromium(drv)
 

@@ -127,7 +127,19 @@ def ensure_chromium() -> str | None:
     return None
 
 
-def start_chromium():
+def browser_or_skip(extra_flags: tuple[str, ...] = ()):
+    """For a module-scoped fixture: a started driver, or the test skipped with the reason (no
+    selenium, no three.js build, no chromium)."""
+    import pytest
+
+    pytest.importorskip("selenium", reason="selenium is not installed (pip install -e '.[dev]')")
+    for reason in (ensure_vendor(), ensure_chromium()):
+        if reason:
+            pytest.skip(reason)
+    return start_chromium(extra_flags)
+
+
+def start_chromium(extra_flags: tuple[str, ...] = ()):
     """A Selenium driver on a fresh headless Chromium profile (the caller quits it)."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
@@ -136,7 +148,7 @@ def start_chromium():
     os.environ["SE_OFFLINE"] = "true"
     options = webdriver.ChromeOptions()
     options.binary_location = str(CHROMIUM)
-    for flag in CHROMIUM_FLAGS:
+    for flag in CHROMIUM_FLAGS + tuple(extra_flags):
         options.add_argument(flag)
     profile = tempfile.mkdtemp(prefix="emodiffusion-chromium-")
     options.add_argument(f"--user-data-dir={profile}")
