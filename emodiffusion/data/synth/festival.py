@@ -55,12 +55,16 @@ def installed_voices() -> tuple[str, ...]:
     exe = executable()
     if exe is None:
         return ()
+    return tuple(engine_output([exe, "--batch", "(begin (print (voice.list)))"]).strip().strip("()").split())
+
+
+def engine_output(args: list[str]) -> str:
+    """The standard output of a short engine query (Festival's or flite's voice list); "" when the
+    engine cannot run, so it lists no voices."""
     try:
-        out = subprocess.run([exe, "--batch", "(begin (print (voice.list)))"], capture_output=True,
-                             text=True, timeout=TIMEOUT_S, check=False).stdout
+        return subprocess.run(args, capture_output=True, text=True, timeout=TIMEOUT_S, check=False).stdout
     except (OSError, subprocess.TimeoutExpired):
-        return ()
-    return tuple(out.strip().strip("()").split())
+        return ""
 
 
 def _scheme_string(text: str) -> str:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import soundfile as sf
 
-from emodiffusion.data.synth.festival import Spoken, segments_to_phones
+from emodiffusion.data.synth.festival import Spoken, engine_output, segments_to_phones
 
 INSTALL_HINT = "apt-get install flite"
 # Each voice's own F0 mean and standard deviation (Hz), scaled by the emotion; its rate in Hz.
@@ -40,10 +40,7 @@ def installed_voices() -> tuple[str, ...]:
     exe = executable()
     if exe is None:
         return ()
-    try:
-        out = subprocess.run([exe, "-lv"], capture_output=True, text=True, timeout=TIMEOUT_S, check=False).stdout
-    except (OSError, subprocess.TimeoutExpired):
-        return ()
+    out = engine_output([exe, "-lv"])
     return tuple(out.split(":", 1)[-1].split()) if "Voices available" in out else ()
 
 
