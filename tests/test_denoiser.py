@@ -110,3 +110,41 @@ def test_whole_model_generate_and_latent_normaliser():
     zn = norm.normalize(z)
     assert abs(zn.mean().item()) < 1e-5 and zn.std().item() == pytest.approx(1.0, rel=1e-3)
     assert torch.allclose(norm.denormalize(zn), z, atol=1e-5)
+
+
+def _reference_forward(den, z_t, t, audio, audio_mask, emotion=None, intensity=None):
+    """The denoiser as first written: the audio recomputed inside the call, the mask always passed."""
+    B = z_t.shape[0]
+    prefix = [den.latent_proj(z_t), den.timestep(t)]
+    if den.emotion is not None:
+        prefix.append(den.emotion(torch.full((B,), -1) if emotion is None else emotion, intensity))
+    prefix = torch.cat(prefix, dim=1)
+    tokens = den.audio_proj(audio)
+    if den.cfg.fusion == "concat":
+        mask = torch.cat([audio_mask.new_ones(B, prefix.shape[1]), audio_mask], dim=1)
+        h = den.transformer(den.pos(torch.cat([prefix, tokens], dim=1)), mask)
+    else:
+        h = den.transformer(den.pos(prefix), den.pos(tokens), None, audio_mask)
+    return den.output_proj(h[:, :den.latent_tokens])
+
+
+@pytest.mark.parametrize("fusion", ["concat", "cross"])
+@pytest.mark.parametrize("padded", [False, True])
+def test_prepared_audio_reused_across_steps_equals_the_reference(fusion, padded):
+    torch.manual_seed(0)
+    den = make(fusion, emotion=True, n=2).eval()
+    audio = torch.randn(3, 7, 12)
+    mask = torch.ones(3, 7, dtype=torch.bool)
+    if padded:
+        mask[1, 4:] = False
+    prepared = den.prepare(audio, mask)
+    assert (prepared.mask is None) == (not padded)  # an all-valid mask is dropped: same attention, faster
+    emo, inten = torch.tensor([2, -1, 5]), torch.tensor([0.5, 0.0, 1.0])
+    with torch.no_grad():
+        for step in (900, 500, 10):  # one preparation, several steps
+            z, t = torch.randn(3, 2, 16), torch.full((3,), step)
+            ref = _reference_forward(den, z, t, audio, mask, emo, inten)
+            assert torch.allclose(den.denoise(z, t, prepared, emo, inten), ref, atol=1e-6)
+            guided = den.guided(z, t, prepared, None, emo, inten, scale=2.0)
+            null = _reference_forward(den, z, t, audio, mask, torch.full((3,), -1), inten)
+            assert torch.allclose(guided, null + 2.0 * (ref - null), atol=1e-5)

@@ -13,6 +13,8 @@ training, and for the unconditional branch of classifier-free guidance.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 
@@ -23,6 +25,20 @@ from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransf
                                         SkipTransformerEncoder, TimestepEmbedding)
 
 NULL_EMOTION = -1  # the label of "no emotion given" (the dataset's value for unlabelled clips)
+
+
+@dataclass
+class PreparedAudio:
+    """What ``LatentDenoiser.prepare`` computes once per window: audio tokens [B, T, d] (projected,
+    positions encoded) and their valid-mask [B, T] (None: no padding)."""
+
+    tokens: torch.Tensor
+    mask: torch.Tensor | None
+
+    def twice(self) -> "PreparedAudio":
+        """The batch repeated (the conditional and unconditional halves of guidance)."""
+        return PreparedAudio(torch.cat([self.tokens, self.tokens]),
+                             None if self.mask is None else torch.cat([self.mask, self.mask]))
 
 
 class EmotionEmbedding(nn.Module):
@@ -70,16 +86,33 @@ class LatentDenoiser(nn.Module):
         """Tokens before the audio: z tokens, the timestep, and the emotion token if any."""
         return self.latent_tokens + 1 + (self.emotion is not None)
 
+    def prepare(self, audio: torch.Tensor, audio_mask: torch.Tensor | None = None) -> PreparedAudio:
+        """The audio side of a call, computed once per window and reused by every sampling step:
+        the projected audio tokens with their positional encoding. A mask with no padding becomes
+        None (the same attention; PyTorch's fast path is slower with a mask)."""
+        if audio.ndim != 3:
+            raise ValueError(f"audio tokens must be [batch, frames, dim], got {list(audio.shape)}")
+        if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
+            raise ValueError(f"audio_mask must be {list(audio.shape[:2])}, got {list(audio_mask.shape)}")
+        if audio_mask is not None and audio_mask.dtype == torch.bool and bool(audio_mask.all()):
+            audio_mask = None
+        # positions after the prefix (concat) or from 0 (cross): sinusoids are exact per position
+        offset = self.num_prefix if self.cfg.fusion == "concat" else 0
+        return PreparedAudio(self.pos(self.audio_proj(audio), offset), audio_mask)
+
     def forward(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor,
                 audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
                 intensity: torch.Tensor | None = None) -> torch.Tensor:
+        return self.denoise(z_t, t, self.prepare(audio, audio_mask), emotion, intensity)
+
+    def denoise(self, z_t: torch.Tensor, t: torch.Tensor, audio: PreparedAudio,
+                emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None) -> torch.Tensor:
+        """The model output for z_t given audio from ``prepare``."""
         B = z_t.shape[0]
         if z_t.shape[1:] != (self.latent_tokens, self.latent_dim):
             raise ValueError(f"z_t must be [batch, {self.latent_tokens}, {self.latent_dim}], got {list(z_t.shape)}")
-        if audio.ndim != 3 or audio.shape[0] != B:
-            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.shape)}")
-        if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
-            raise ValueError(f"audio_mask must be {list(audio.shape[:2])}, got {list(audio_mask.shape)}")
+        if audio.tokens.shape[0] != B:
+            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.tokens.shape)}")
         prefix = [self.latent_proj(z_t), self.timestep(t)]
         if self.emotion is not None:
             if emotion is None:
@@ -87,16 +120,16 @@ class LatentDenoiser(nn.Module):
             prefix.append(self.emotion(emotion, intensity))
         elif emotion is not None and bool((emotion != NULL_EMOTION).any()):
             raise ValueError("this denoiser was built without emotion conditioning; pass emotion=None")
-        prefix = torch.cat(prefix, dim=1)
-        audio_tokens = self.audio_proj(audio)
+        prefix = self.pos(torch.cat(prefix, dim=1))
+        audio_mask = audio.mask
         if self.cfg.fusion == "concat":
-            seq = self.pos(torch.cat([prefix, audio_tokens], dim=1))
+            seq = torch.cat([prefix, audio.tokens], dim=1)
             mask = None
             if audio_mask is not None:
                 mask = torch.cat([audio_mask.new_ones(B, prefix.shape[1]), audio_mask], dim=1)
             h = self.transformer(seq, mask)
         else:
-            h = self.transformer(self.pos(prefix), self.pos(audio_tokens), None, audio_mask)
+            h = self.transformer(prefix, audio.tokens, None, audio_mask)
         return self.output_proj(h[:, :self.latent_tokens])
 
     def drop_conditions(self, emotion: torch.Tensor, *, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -106,16 +139,17 @@ class LatentDenoiser(nn.Module):
         drop = torch.rand(emotion.shape, generator=generator, device=emotion.device) < self.cfg.cond_drop_prob
         return torch.where(drop, torch.full_like(emotion, NULL_EMOTION), emotion)
 
-    def guided(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor, audio_mask: torch.Tensor | None,
-               emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
-               scale: float = 1.0) -> torch.Tensor:
-        """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain)."""
+    def guided(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor | PreparedAudio,
+               audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
+               intensity: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+        """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain).
+        ``audio``: raw audio tokens (with ``audio_mask``) or the result of ``prepare``."""
+        if not isinstance(audio, PreparedAudio):
+            audio = self.prepare(audio, audio_mask)
         if self.emotion is None or emotion is None or scale == 1.0:
-            return self(z_t, t, audio, audio_mask, emotion, intensity)
+            return self.denoise(z_t, t, audio, emotion, intensity)
         null = torch.full_like(emotion, NULL_EMOTION)
-        both = self(torch.cat([z_t, z_t]), torch.cat([t, t]), torch.cat([audio, audio]),
-                    None if audio_mask is None else torch.cat([audio_mask, audio_mask]),
-                    torch.cat([emotion, null]),
-                    None if intensity is None else torch.cat([intensity, intensity]))
+        both = self.denoise(torch.cat([z_t, z_t]), torch.cat([t, t]), audio.twice(), torch.cat([emotion, null]),
+                            None if intensity is None else torch.cat([intensity, intensity]))
         eps_cond, eps_uncond = both.chunk(2)
         return classifier_free_guidance(eps_cond, eps_uncond, scale)

@@ -93,8 +93,10 @@ class EmoDiffusion(nn.Module):
             scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
             latents = {}
             for part, denoiser in self.denoisers.items():
-                def eps_fn(z_t, t, denoiser=denoiser):
-                    out = denoiser.guided(z_t, t, cond, mask, emotion, intensity, scale)
+                prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
+
+                def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
+                    out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
                     return self.schedule.output_to_eps(z_t, t, out)
                 shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
                 z_T = None
