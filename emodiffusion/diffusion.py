@@ -1,4 +1,4 @@
-"""DDPM noise schedule, the training targets and loss, and a DDIM sampler, for latents z.
+"""DDPM noise schedule, the training targets and loss, and the DDIM and DPM-Solver++ samplers, for latents z.
 
 Closed forms used throughout (abar_t = prod_{s<=t} (1 - beta_s)):
     q(z_t | z_0) = N(sqrt(abar_t) z_0, (1 - abar_t) I)
@@ -8,6 +8,7 @@ Steps are 0-based: t = 0 is the least noisy, t = train_steps - 1 the most.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import torch
@@ -125,6 +126,78 @@ class NoiseSchedule:
             if sigma > 0:
                 z = z + sigma * torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
         return z
+
+
+SAMPLERS = ("ddim", "dpmpp")  # ddim: DDIM (eta from the config); dpmpp: DPM-Solver++(2M)
+
+
+class DPMSolverPP:
+    """DPM-Solver++ (Lu et al. 2022), multistep, in data (z_0) prediction; order 1 or 2 ("2M").
+
+    Pure: ``step`` maps (z at step i, the z_0 estimate there, the previous estimate) to z at step
+    i + 1, with no state kept. It visits the same timesteps as DDIM and ends at abar = 1; the first
+    and the last step are first order (the last has h = infinity), and first order is DDIM with
+    eta = 0. With alpha = sqrt(abar), sigma = sqrt(1 - abar), lambda = log(alpha / sigma),
+    h = lambda_next - lambda_i:
+        z_next = (sigma_next / sigma_i) z - alpha_next (exp(-h) - 1) D
+    with D = z0_i (order 1) or (1 + 1/(2r)) z0_i - 1/(2r) z0_prev, r = h_prev / h (order 2).
+    """
+
+    def __init__(self, schedule: NoiseSchedule, steps: int | None = None, order: int = 2):
+        if order not in (1, 2):
+            raise ValueError(f"DPM-Solver++ order must be 1 or 2, got {order}")
+        self.order = order
+        self.timesteps = schedule.ddim_timesteps(steps)
+        abar = [float(schedule.alphas_cumprod[t]) for t in self.timesteps] + [1.0]
+        self.alpha = [a ** 0.5 for a in abar]
+        self.sigma = [(1.0 - a) ** 0.5 for a in abar]
+
+    def _lambda(self, i: int) -> float:
+        return math.log(self.alpha[i] / self.sigma[i]) if self.sigma[i] > 0 else math.inf
+
+    def step(self, i: int, z: torch.Tensor, z0: torch.Tensor, z0_prev: torch.Tensor | None = None) -> torch.Tensor:
+        if not 0 <= i < len(self.timesteps):
+            raise ValueError(f"step index must be in [0, {len(self.timesteps) - 1}], got {i}")
+        if self.sigma[i + 1] == 0:  # the last step lands on the estimate itself
+            return z0
+        h = self._lambda(i + 1) - self._lambda(i)
+        d = z0
+        if self.order == 2 and i > 0 and z0_prev is not None:
+            r = (self._lambda(i) - self._lambda(i - 1)) / h
+            d = (1 + 1 / (2 * r)) * z0 - (1 / (2 * r)) * z0_prev
+        return (self.sigma[i + 1] / self.sigma[i]) * z - self.alpha[i + 1] * math.expm1(-h) * d
+
+
+@torch.no_grad()
+def dpmpp_sample(schedule: NoiseSchedule, eps_fn: EpsFn, shape: tuple[int, ...], *, steps: int | None = None,
+                 order: int = 2, generator: torch.Generator | None = None, device=None, dtype=torch.float32,
+                 z_T: torch.Tensor | None = None, clip_z0: float | None = None) -> torch.Tensor:
+    """DPM-Solver++ from pure noise (or ``z_T``) to z_0: the same interface as ``ddim_sample``
+    (eps_fn predicts the noise; ``clip_z0`` clamps each z_0 estimate as DDIM does)."""
+    clip_z0 = schedule.cfg.clip_z0 if clip_z0 is None else clip_z0
+    solver = DPMSolverPP(schedule, steps, order)
+    z = z_T if z_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+    z0_prev = None
+    for i, t in enumerate(solver.timesteps):
+        t_batch = torch.full((z.shape[0],), t, device=z.device, dtype=torch.long)
+        eps = eps_fn(z, t_batch)
+        z0 = (z - solver.sigma[i] * eps) / solver.alpha[i]
+        if clip_z0:
+            z0 = z0.clamp(-clip_z0, clip_z0)
+        z, z0_prev = solver.step(i, z, z0, z0_prev), z0
+    return z
+
+
+def sample(schedule: NoiseSchedule, sampler: str, eps_fn: EpsFn, shape: tuple[int, ...], **kw) -> torch.Tensor:
+    """Run the named sampler (``SAMPLERS``); ``eta`` applies to DDIM only."""
+    if sampler == "ddim":
+        return schedule.ddim_sample(eps_fn, shape, **kw)
+    if sampler == "dpmpp":
+        eta = kw.pop("eta", None)
+        if eta:
+            raise ValueError(f"DPM-Solver++ is deterministic: eta must be 0 or unset, got {eta}")
+        return dpmpp_sample(schedule, eps_fn, shape, **kw)
+    raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
 
 
 def epsilon_loss(eps_pred: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:

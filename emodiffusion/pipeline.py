@@ -24,6 +24,7 @@ from emodiffusion import fileio
 from emodiffusion.animation import Animation
 from emodiffusion.audio.loading import SAMPLE_RATE, AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.blendshapes import MODEL_51
+from emodiffusion.diffusion import SAMPLERS
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
 from emodiffusion.export.files import resample_linear
 from emodiffusion.windowing import join_windows, plan_windows, silence_gate
@@ -38,7 +39,8 @@ DEFAULT_MAX_DURATION = 600.0  # seconds; longer audio needs an explicit --max-du
 class PipelineSettings:
     window_frames: int = 100        # the training crop length
     overlap_frames: int = 25        # 1 s of crossfade between windows
-    steps: int = 50                 # DDIM steps
+    steps: int = 50                 # sampling steps
+    sampler: str = "ddim"           # "ddim" or "dpmpp" (DPM-Solver++(2M)): emodiffusion.diffusion.SAMPLERS
     temperature: float = 1.0        # scale of DDIM's starting noise (0: one central animation)
     average: int = 1                # > 1: the frame-wise mean of this many samples (the central animation)
     silence_gate: bool = True
@@ -54,6 +56,8 @@ class PipelineSettings:
         s = cls(**d)
         if not (s.window_frames > 0 and 0 <= s.overlap_frames < s.window_frames):
             raise ValueError(f"{where}: need window_frames > 0 and 0 <= overlap_frames < window_frames")
+        if s.sampler not in SAMPLERS:
+            raise ValueError(f"{where}: sampler must be one of {', '.join(SAMPLERS)}, got {s.sampler!r}")
         if not (isinstance(s.average, int) and s.average >= 1):
             raise ValueError(f"{where}: average must be an integer >= 1, got {s.average!r}")
         return s
@@ -115,8 +119,12 @@ class EmoDiffusionPipeline:
     def __call__(self, source, sample_rate: int | None = None, *, steps: int | None = None, seed: int = 0,
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
-                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION) -> Animation:
+                 average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
+                 sampler: str | None = None) -> Animation:
         audio = self.load(source, sample_rate, max_duration=max_duration)
+        sampler = self.settings.sampler if sampler is None else sampler
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
         hop = int(SAMPLE_RATE / MODEL_FPS)
         frames = max(1, int(round(len(audio) / hop)))
         s = self.settings
@@ -150,7 +158,7 @@ class EmoDiffusionPipeline:
             y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=L,
                                        steps=steps or s.steps, generator=gen, guidance_scale=guidance_scale,
                                        temperature=s.temperature if temperature is None else temperature,
-                                       average=s.average if average is None else average, **kw)
+                                       average=s.average if average is None else average, sampler=sampler, **kw)
             y = y.float().cpu().numpy()
             outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
         values = join_windows(windows, outputs, frames)
@@ -172,10 +180,10 @@ class EmoDiffusionPipeline:
 
     def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0,
                 steps: int | None = None, temperature: float | None = None, average: int | None = None,
-                emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
+                emotion: str | None = None, intensity: float | None = None, sampler: str | None = None) -> np.ndarray:
         """[frames, 51] for 16 kHz ``audio``: the last frame held (or frames cut) to match."""
         y = self(audio, SAMPLE_RATE, seed=seed, steps=steps, temperature=temperature, average=average,
-                 emotion=emotion, intensity=intensity).values
+                 emotion=emotion, intensity=intensity, sampler=sampler).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

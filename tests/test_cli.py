@@ -56,3 +56,8 @@ def test_evaluate_mean_face_writes_json_and_markdown(tmp_path):
 def test_animate_refuses_a_zero_average_before_loading_anything(tmp_path):
     r = CliRunner().invoke(app, ["animate", str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.csv"), "--average", "0"])
     assert r.exit_code == 2 and "average must be >= 1" in r.output
+
+
+def test_animate_refuses_an_unknown_sampler_before_loading_anything(tmp_path):
+    r = CliRunner().invoke(app, ["animate", str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.csv"), "--sampler", "euler"])
+    assert r.exit_code == 2 and "sampler must be one of ddim, dpmpp" in r.output

@@ -112,3 +112,15 @@ def test_average_is_the_mean_of_that_many_samples(pipe):
         m.generate(audio, average=0)
     with pytest.raises(ValueError, match="average"):
         PipelineSettings.from_json({"average": 0}, where="pipeline.json")
+
+
+def test_sampler_option(pipe):
+    audio = speech_like(1.5)
+    ddim = pipe(audio, 16000, seed=0).values
+    dpm = pipe(audio, 16000, seed=0, sampler="dpmpp").values
+    assert dpm.shape == ddim.shape and np.all(np.isfinite(dpm)) and not np.allclose(dpm, ddim)
+    assert np.array_equal(dpm, pipe(audio, 16000, seed=0, sampler="dpmpp").values)
+    with pytest.raises(ValueError, match="sampler must be one of ddim, dpmpp"):
+        pipe(audio, 16000, sampler="euler")
+    with pytest.raises(ValueError, match="sampler"):
+        PipelineSettings.from_json({"sampler": "heun"}, "pipeline.json")

@@ -34,7 +34,8 @@ def animate_command(
     checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder (default: the shipped one)"),
     fmt: str = typer.Option("csv", "--format", help="csv (Live Link Face), npy, npz, json (ARKit JSON), a2f (Audio2Face JSON), glb"),
     fps: Optional[float] = typer.Option(None, "--fps", help="25, 30 or 60 (default: 25; Live Link Face CSV: 60)"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps (default from the checkpoint: 50)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="sampling steps (default from the checkpoint)"),
+    sampler: Optional[str] = typer.Option(None, "--sampler", help="ddim or dpmpp (DPM-Solver++ 2M; default from the checkpoint)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
     temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), 0 one central animation"),
     average: Optional[int] = typer.Option(None, "--average", help="average this many samples per window: the central animation (lowest error, blinks blurred)"),
@@ -55,6 +56,9 @@ def animate_command(
         raise typer.BadParameter(f"fps must be 25, 30 or 60, got {fps:g}", param_hint="--fps")
     if steps is not None and steps < 1:
         raise typer.BadParameter("steps must be >= 1", param_hint="--steps")
+    from emodiffusion.diffusion import SAMPLERS
+    if sampler is not None and sampler not in SAMPLERS:
+        raise typer.BadParameter(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}", param_hint="--sampler")
     if average is not None and average < 1:
         raise typer.BadParameter("average must be >= 1", param_hint="--average")
     targets = output_paths(audio, out, fmt)
@@ -73,7 +77,7 @@ def animate_command(
     for src, dst in zip(audio, targets):
         try:
             anim = pipe(src, steps=steps, seed=seed, emotion=emotion, intensity=intensity, max_duration=max_duration,
-                        temperature=temperature, average=average)
+                        temperature=temperature, average=average, sampler=sampler)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1

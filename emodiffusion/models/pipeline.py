@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from emodiffusion.audio.encoders import build_audio_encoder
-from emodiffusion.diffusion import NoiseSchedule
+from emodiffusion.diffusion import NoiseSchedule, sample
 from emodiffusion.models.adapter import EmotionAdapter
 from emodiffusion.models.config import ModelConfig
 from emodiffusion.models.denoiser import LatentDenoiser
@@ -66,7 +66,7 @@ class EmoDiffusion(nn.Module):
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
                  generator: torch.Generator | None = None,
-                 temperature: float = 1.0, average: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+                 temperature: float = 1.0, average: int = 1, sampler: str = "ddim") -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]).
 
         ``temperature`` scales the starting noise of DDIM: 1 samples the learned distribution
@@ -74,7 +74,7 @@ class EmoDiffusion(nn.Module):
         one central, deterministic animation per audio (closer to the average face).
         ``average`` > 1 draws that many samples per audio and returns their frame-wise mean: an
         estimate of the expected motion given the audio (what FBE rewards, docs/metrics.md), at
-        ``average`` times the cost.
+        ``average`` times the cost. ``sampler``: "ddim" or "dpmpp" (DPM-Solver++(2M), emodiffusion.diffusion).
         """
         if average < 1:
             raise ValueError(f"average must be >= 1, got {average}")
@@ -83,7 +83,7 @@ class EmoDiffusion(nn.Module):
             rep = lambda v: None if v is None else v.repeat_interleave(average, dim=0)
             y, mask = self.generate(rep(audio), rep(lengths), num_frames=num_frames, emotion=rep(emotion),
                                     intensity=rep(intensity), steps=steps, eta=eta, guidance_scale=guidance_scale,
-                                    generator=generator, temperature=temperature)
+                                    generator=generator, temperature=temperature, sampler=sampler)
             return y.reshape(B, average, *y.shape[1:]).mean(1), mask[::average]
         was_training = self.training
         self.eval()
@@ -104,8 +104,8 @@ class EmoDiffusion(nn.Module):
                     if temperature < 0:
                         raise ValueError(f"temperature must be >= 0, got {temperature}")
                     z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
-                z = self.schedule.ddim_sample(eps_fn, shape, steps=steps, eta=eta, generator=generator,
-                                              device=audio.device, dtype=cond.dtype, z_T=z_T)
+                z = sample(self.schedule, sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
+                           device=audio.device, dtype=cond.dtype, z_T=z_T)
                 latents[part] = self.latent_norm[part].denormalize(z)
             return self.vae.decode(latents, mask), mask
         finally:
