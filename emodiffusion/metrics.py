@@ -85,16 +85,20 @@ def jitter(seqs: Sequence[Array], fps: float = 25.0) -> float:
 # Lip sync without ground truth
 # ------------------------------------------------------------------------------------------
 
-def speech_envelope(audio: Array, sample_rate: int = 16000, fps: float = 25.0, frames: int | None = None) -> Array:
-    """RMS loudness per animation frame: the window of frame k is centred on k / fps."""
-    audio = np.asarray(audio, np.float64)
+def speech_envelope(audio: Array, sample_rate: int = 16000, fps: float = 25.0, frames: int | None = None,
+                    first_frame: int = 0) -> Array:
+    """RMS loudness per animation frame: the window of frame k is centred on k / fps.
+
+    ``first_frame``: frames first_frame .. first_frame + frames of the whole ``audio`` (a chunk of
+    a long file, the same numbers as that part of the whole envelope)."""
+    audio = np.asarray(audio)
     hop = sample_rate / fps
-    n = frames if frames is not None else int(round(len(audio) / hop))
+    n = frames if frames is not None else int(round(len(audio) / hop)) - first_frame
     half = int(round(hop))  # a window of two hops, centred on the frame time
     out = np.zeros(n)
     for k in range(n):
-        c = int(round(k * hop))
-        w = audio[max(0, c - half):c + half]
+        c = int(round((k + first_frame) * hop))
+        w = audio[max(0, c - half):c + half].astype(np.float64)  # per window: no float64 copy of hours
         out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
     return out
 

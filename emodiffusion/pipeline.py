@@ -2,8 +2,9 @@
 
     audio file / array --(audio.loading: any rate, mono or stereo -> 16 kHz mono)
       -> windows of the training length (windowing.plan_windows)
-      -> EmoDiffusion.generate per window, all windows in one batch (models/pipeline.py)
-      -> windows joined by a crossfade; mouth brought to rest in silence (windowing)
+      -> EmoDiffusion.generate per window, batch_windows windows at a time (models/pipeline.py)
+      -> windows joined by a crossfade as they come (windowing.WindowJoiner); mouth brought to
+         rest in silence (windowing; the loudness envelope computed chunk by chunk, long_audio)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
 
 A pipeline folder holds ``emodiffusion.safetensors`` + ``emodiffusion.json`` (the model) and
@@ -27,7 +28,8 @@ from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.diffusion import SAMPLERS
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
 from emodiffusion.export.files import resample_linear
-from emodiffusion.windowing import join_windows, plan_windows, silence_gate
+from emodiffusion.long_audio import chunked_envelope, progress_bar
+from emodiffusion.windowing import WindowJoiner, plan_windows, silence_gate
 
 PIPELINE_JSON = "pipeline.json"
 MODEL_STEM = "emodiffusion"
@@ -120,7 +122,8 @@ class EmoDiffusionPipeline:
                  fps: float = MODEL_FPS, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
                  average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
-                 sampler: str | None = None) -> Animation:
+                 sampler: str | None = None, progress: bool | None = None) -> Animation:
+        """``progress``: a bar on stderr (None: for audio over a minute when stderr is a terminal)."""
         audio = self.load(source, sample_rate, max_duration=max_duration)
         sampler = self.settings.sampler if sampler is None else sampler
         if sampler not in SAMPLERS:
@@ -129,7 +132,6 @@ class EmoDiffusionPipeline:
         frames = max(1, int(round(len(audio) / hop)))
         s = self.settings
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
-        padded = np.pad(audio, (0, max(0, frames * hop - len(audio))))
         emo_t = inten_t = None
         if emotion is not None or intensity is not None:
             if not self.model.cfg.denoiser.emotion_conditioning:
@@ -143,14 +145,17 @@ class EmoDiffusionPipeline:
                 raise ValueError(f"intensity must be in 0..1, got {intensity}")
             emo_t, inten_t = EMOTIONS.index(name), level
         gen = torch.Generator().manual_seed(int(seed))
-        outputs: list[np.ndarray] = []
-        for b in range(0, len(windows), s.batch_windows):
+        joiner = WindowJoiner(windows, frames, len(MODEL_51))
+        parts: list[np.ndarray] = []  # final frames, in order: memory holds the result, not the windows
+        batches = range(0, len(windows), s.batch_windows)
+        for b in progress_bar(batches, seconds=len(audio) / SAMPLE_RATE, enabled=progress):
             chunk = windows[b:b + s.batch_windows]
             L = max(w.length for w in chunk)
             batch = torch.zeros(len(chunk), L * hop)
             lengths = torch.tensor([w.length * hop for w in chunk])
-            for i, w in enumerate(chunk):
-                batch[i, : w.length * hop] = torch.from_numpy(padded[w.start * hop:w.stop * hop])
+            for i, w in enumerate(chunk):  # samples past the end stay zero (no padded copy of the audio)
+                piece = audio[w.start * hop:w.stop * hop]
+                batch[i, : len(piece)] = torch.from_numpy(piece)
             kw = {}
             if emo_t is not None:
                 kw = {"emotion": torch.full((len(chunk),), emo_t, dtype=torch.long),
@@ -160,12 +165,10 @@ class EmoDiffusionPipeline:
                                        temperature=s.temperature if temperature is None else temperature,
                                        average=s.average if average is None else average, sampler=sampler, **kw)
             y = y.float().cpu().numpy()
-            outputs += [y[i, : w.length] for i, w in enumerate(chunk)]
-        values = join_windows(windows, outputs, frames)
+            parts += [joiner.add(y[i, : w.length]) for i, w in enumerate(chunk)]
+        values = np.concatenate(parts)
         if s.silence_gate:
-            from emodiffusion.metrics import speech_envelope
-
-            env = speech_envelope(audio, SAMPLE_RATE, MODEL_FPS, frames=frames)
+            env = chunked_envelope(audio, frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
         # ARKit weights live in 0..1; the decoder is a regression head and can overshoot. The count
         # is kept on the result (and printed by the CLI) so nothing is hidden.

@@ -69,6 +69,42 @@ def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) 
     return out.astype(np.float32)
 
 
+class WindowJoiner:
+    """``join_windows`` one window at a time, for audio of any length: frames are handed back as
+    soon as no later window can reach them (they lie before the next window's start), so only
+    the pending overlap is held. The same arithmetic in the same order as join_windows: equal
+    results, bit for bit."""
+
+    def __init__(self, windows: list[Window], frames: int, channels: int):
+        self.windows, self.frames, self.channels = windows, frames, channels
+        self.index = 0        # the next window to add
+        self.done = 0         # frames [0, done) handed back
+        self.covered = 0      # frames [done, covered) pending in self.tail (float64)
+        self.tail = np.zeros((0, channels), dtype=np.float64)
+
+    def add(self, y: np.ndarray) -> np.ndarray:
+        """The next window's output [length, C] -> the frames that became final [k, C] (float32)."""
+        if self.index >= len(self.windows):
+            raise ValueError(f"all {len(self.windows)} windows were already added")
+        w = self.windows[self.index]
+        if y.shape != (w.length, self.channels):
+            raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, self.channels)}")
+        buf = np.zeros((w.stop - self.done, self.channels), dtype=np.float64)
+        buf[: self.covered - self.done] = self.tail
+        n_overlap = max(0, self.covered - w.start)
+        a = w.start - self.done
+        if n_overlap:
+            wt = crossfade_weights(n_overlap)[:, None]
+            buf[a:a + n_overlap] = (1 - wt) * buf[a:a + n_overlap] + wt * y[:n_overlap]
+        buf[a + n_overlap:] = y[n_overlap:]
+        self.covered = w.stop
+        self.index += 1
+        final = self.windows[self.index].start if self.index < len(self.windows) else self.frames
+        k = final - self.done
+        self.tail, self.done = buf[k:], final
+        return buf[:k].astype(np.float32)
+
+
 def silence_gate(frames: np.ndarray, envelope: np.ndarray, mouth: list[int], *,
                  floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2) -> np.ndarray:
     """Bring the mouth to rest where the audio is silent.

@@ -1,0 +1,79 @@
+"""Long audio: the incremental window join and the chunked envelope equal the all-at-once ones;
+the progress bar appears only for long files on a terminal."""
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from emodiffusion.long_audio import chunked_envelope, progress_bar
+from emodiffusion.metrics import speech_envelope
+from emodiffusion.windowing import WindowJoiner, join_windows, plan_windows
+
+
+@pytest.mark.parametrize("frames,window,overlap", [(7, 20, 5), (20, 20, 5), (21, 20, 5), (95, 50, 12),
+                                                   (333, 50, 12), (61, 20, 15), (400, 30, 0)])
+def test_incremental_join_equals_the_whole_join_bit_for_bit(frames, window, overlap):
+    rng = np.random.default_rng(frames)
+    windows = plan_windows(frames, window, overlap)
+    outs = [rng.standard_normal((w.length, 5)).astype(np.float32) for w in windows]
+    joiner = WindowJoiner(windows, frames, 5)
+    parts = [joiner.add(y) for y in outs]
+    assert np.array_equal(np.concatenate(parts), join_windows(windows, outs, frames))
+    assert sum(len(p) for p in parts[:-1]) == windows[-1].start  # frames handed back as soon as final
+    with pytest.raises(ValueError, match="already added"):
+        joiner.add(outs[0])
+
+
+def test_joiner_refuses_a_wrong_shape():
+    joiner = WindowJoiner(plan_windows(60, 20, 5), 60, 3)
+    with pytest.raises(ValueError, match="expected"):
+        joiner.add(np.zeros((19, 3), np.float32))
+
+
+def test_chunked_envelope_equals_the_whole_envelope():
+    audio = np.random.default_rng(0).standard_normal(16000 * 3 + 123).astype(np.float32) * 0.1
+    frames = int(round(len(audio) / 640))
+    whole = speech_envelope(audio, 16000, 25.0, frames=frames)
+    assert np.array_equal(chunked_envelope(audio, frames, chunk=7), whole)
+    assert np.array_equal(chunked_envelope(audio, frames), whole)
+
+
+def test_pipeline_joins_many_batches_as_the_whole_join_would(monkeypatch):
+    from tests.test_pipeline import TINY, speech_like
+    from emodiffusion.models.config import ModelConfig
+    from emodiffusion.models.pipeline import EmoDiffusion
+    from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings
+
+    torch.manual_seed(0)
+    model = EmoDiffusion(ModelConfig.from_json(TINY).validate())
+    pipe = EmoDiffusionPipeline(model, PipelineSettings(window_frames=20, overlap_frames=5, steps=2, batch_windows=2,
+                                                        silence_gate=False))
+    seen = []
+
+    def fake_generate(audio, lengths, *, num_frames, **kw):  # a function of each window's own samples
+        y = torch.sigmoid(audio.reshape(audio.shape[0], num_frames, -1)[..., :51] * 3)
+        seen.append(y)
+        return y, None
+    monkeypatch.setattr(model, "generate", fake_generate)
+    audio = speech_like(7.3)
+    anim = pipe(audio, 16000, progress=False)
+    frames = int(round(len(audio) / 640))
+    windows = plan_windows(frames, 20, 5)
+    assert len(seen) == (len(windows) + 1) // 2 > 3  # several batches
+    outs = [y[i].numpy() for y in seen for i in range(y.shape[0])]
+    outs = [o[:w.length] for o, w in zip(outs, windows)]
+    assert np.array_equal(anim.values, np.clip(join_windows(windows, outs, frames), 0, 1))
+
+
+def test_progress_bar_only_for_long_audio_on_a_terminal():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    items = [1, 2, 3]
+    assert progress_bar(items, seconds=3600, stream=io.StringIO()) is items  # a pipe or a log: no bar
+    assert progress_bar(items, seconds=30, stream=Tty()) is items            # short: no bar
+    tty = Tty()
+    assert list(progress_bar(items, seconds=3600, stream=tty)) == items
+    assert "animating 60.0 min" in tty.getvalue()
