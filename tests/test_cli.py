@@ -61,3 +61,10 @@ def test_animate_refuses_a_zero_average_before_loading_anything(tmp_path):
 def test_animate_refuses_an_unknown_sampler_before_loading_anything(tmp_path):
     r = CliRunner().invoke(app, ["animate", str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.csv"), "--sampler", "euler"])
     assert r.exit_code == 2 and "sampler must be one of ddim, dpmpp" in r.output
+
+
+def test_animate_refuses_more_threads_than_cores_before_loading_anything(tmp_path):
+    from emodiffusion.threads import available_cores
+    r = CliRunner().invoke(app, ["animate", str(tmp_path / "a.wav"), "-o", str(tmp_path / "o.csv"),
+                                 "--threads", str(available_cores() + 1)])
+    assert r.exit_code == 2 and "--threads must be an integer in 1.." in r.output

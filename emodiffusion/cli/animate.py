@@ -42,6 +42,7 @@ def animate_command(
     emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion (needs an emotion-conditioned checkpoint)"),
     intensity: Optional[float] = typer.Option(None, "--intensity", help="0..1, with --emotion"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (default: the cores free to this process, from its affinity and the load average)"),
     force: bool = typer.Option(False, "--force", help="overwrite existing outputs"),
 ) -> None:
     """Animate speech: per-frame ARKit blendshapes, mouth in sync, emotion read from the voice."""
@@ -61,6 +62,11 @@ def animate_command(
         raise typer.BadParameter(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}", param_hint="--sampler")
     if average is not None and average < 1:
         raise typer.BadParameter("average must be >= 1", param_hint="--average")
+    from emodiffusion.threads import use_threads
+    try:
+        use_threads(threads)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--threads")
     targets = output_paths(audio, out, fmt)
     for t in targets:  # refuse before spending any time on generation
         try:
