@@ -167,9 +167,17 @@ class DenoiserConfig(_JsonMixin):
     fusion: str = "concat"              # "concat" (the paper's choice) or "cross" (cross-attention)
     emotion_conditioning: bool = False  # audio-only is the paper's default
     cond_drop_prob: float = 0.1         # classifier-free guidance: emotion dropped in training
+    # concat only. "joint": every token attends to every token (the shipped checkpoint);
+    # "audio_only": audio tokens attend to audio only, so their keys and values are computed once
+    # per window and each sampling step runs the few z / timestep tokens (models/audio_cache.py).
+    audio_attention: str = "joint"
 
     def validate(self, d_model: int, where: str = "denoiser") -> None:
         _check(self.fusion in ("concat", "cross"), f"{where}.fusion", f"must be 'concat' or 'cross', got {self.fusion!r}")
+        _check(self.audio_attention in ("joint", "audio_only"), f"{where}.audio_attention",
+               f"must be 'joint' or 'audio_only', got {self.audio_attention!r}")
+        _check(self.audio_attention == "joint" or self.fusion == "concat", f"{where}.audio_attention",
+               "'audio_only' applies to fusion 'concat' (with 'cross' the audio never attends to z)")
         _check(0.0 <= self.cond_drop_prob <= 1.0, f"{where}.cond_drop_prob", "must be in [0, 1]")
         self.transformer.validate(d_model, f"{where}.transformer")
 

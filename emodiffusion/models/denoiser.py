@@ -20,6 +20,7 @@ from torch import nn
 
 from emodiffusion.diffusion import classifier_free_guidance
 from emodiffusion.emotions import NUM_EMOTIONS
+from emodiffusion.models.audio_cache import audio_only_mask, audio_stream, prefix_through_stack
 from emodiffusion.models.config import DenoiserConfig
 from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder,
                                         SkipTransformerEncoder, TimestepEmbedding)
@@ -34,11 +35,13 @@ class PreparedAudio:
 
     tokens: torch.Tensor
     mask: torch.Tensor | None
+    cache: list | None = None  # audio_attention "audio_only": per block (keys, values), audio_cache.py
 
     def twice(self) -> "PreparedAudio":
         """The batch repeated (the conditional and unconditional halves of guidance)."""
-        return PreparedAudio(torch.cat([self.tokens, self.tokens]),
-                             None if self.mask is None else torch.cat([self.mask, self.mask]))
+        two = lambda t: torch.cat([t, t])
+        return PreparedAudio(two(self.tokens), None if self.mask is None else two(self.mask),
+                             None if self.cache is None else [(two(k), two(v)) for k, v in self.cache])
 
 
 class EmotionEmbedding(nn.Module):
@@ -86,10 +89,12 @@ class LatentDenoiser(nn.Module):
         """Tokens before the audio: z tokens, the timestep, and the emotion token if any."""
         return self.latent_tokens + 1 + (self.emotion is not None)
 
-    def prepare(self, audio: torch.Tensor, audio_mask: torch.Tensor | None = None) -> PreparedAudio:
+    def prepare(self, audio: torch.Tensor, audio_mask: torch.Tensor | None = None, *,
+                cached: bool = True) -> PreparedAudio:
         """The audio side of a call, computed once per window and reused by every sampling step:
-        the projected audio tokens with their positional encoding. A mask with no padding becomes
-        None (the same attention; PyTorch's fast path is slower with a mask)."""
+        the projected audio tokens with their positional encoding, and with audio_attention
+        "audio_only" (and ``cached``) their keys and values at every block. A mask with no padding
+        becomes None (the same attention; PyTorch's fast path is slower with a mask)."""
         if audio.ndim != 3:
             raise ValueError(f"audio tokens must be [batch, frames, dim], got {list(audio.shape)}")
         if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
@@ -98,7 +103,11 @@ class LatentDenoiser(nn.Module):
             audio_mask = None
         # positions after the prefix (concat) or from 0 (cross): sinusoids are exact per position
         offset = self.num_prefix if self.cfg.fusion == "concat" else 0
-        return PreparedAudio(self.pos(self.audio_proj(audio), offset), audio_mask)
+        tokens = self.pos(self.audio_proj(audio), offset)
+        cache = None
+        if self.cfg.audio_attention == "audio_only" and cached:
+            cache = audio_stream(self.transformer, tokens, audio_mask)
+        return PreparedAudio(tokens, audio_mask, cache)
 
     def forward(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor,
                 audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
@@ -122,12 +131,17 @@ class LatentDenoiser(nn.Module):
             raise ValueError("this denoiser was built without emotion conditioning; pass emotion=None")
         prefix = self.pos(torch.cat(prefix, dim=1))
         audio_mask = audio.mask
-        if self.cfg.fusion == "concat":
+        if audio.cache is not None:
+            h = prefix_through_stack(self.transformer, prefix, audio.cache, audio_mask)
+        elif self.cfg.fusion == "concat":
             seq = torch.cat([prefix, audio.tokens], dim=1)
             mask = None
             if audio_mask is not None:
                 mask = torch.cat([audio_mask.new_ones(B, prefix.shape[1]), audio_mask], dim=1)
-            h = self.transformer(seq, mask)
+            blocked = None
+            if self.cfg.audio_attention == "audio_only":
+                blocked = audio_only_mask(prefix.shape[1], audio.tokens.shape[1], seq.device)
+            h = self.transformer(seq, mask, blocked)
         else:
             h = self.transformer(prefix, audio.tokens, None, audio_mask)
         return self.output_proj(h[:, :self.latent_tokens])

@@ -109,9 +109,11 @@ class SkipTransformerEncoder(_SkipStack):
                                               batch_first=True, norm_first=True)
         super().__init__(make, d_model, cfg.layers)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None,
+                attn_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """``attn_mask`` [L, L] (True = blocked), e.g. audio_cache.audio_only_mask."""
         kpm = padding_mask(mask)
-        return self._run(x, lambda layer, h: layer(h, src_key_padding_mask=kpm))
+        return self._run(x, lambda layer, h: layer(h, src_mask=attn_mask, src_key_padding_mask=kpm))
 
 
 class SkipTransformerDecoder(_SkipStack):
