@@ -1,0 +1,162 @@
+"""The speed table: 10 s of speech through the project and its references, in one run.
+
+    nice -n 10 .venv/bin/python benchmarks/speed_table.py [--runs 3] [--threads N] [--seconds 10]
+        [--doc docs/results.md] [--out benchmarks/results/speed_table.json]
+
+Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
+EmoDiffusion at its default settings (the shipped pipeline.json), at its fastest (DPM-Solver++ 5
+steps) and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
+with the mel front end at DDIM 50; the in-project baselines at their default configs; and
+wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
+downloaded), the paper's frozen encoder, as the reference. The rows are timed in rounds (each
+round times every row once) and the median per row is kept, so a change of load during the run
+touches all rows alike; ratios are to the reference's median. Writes the JSON and replaces the
+"## Speed" section of ``--doc`` (the rest of the file is kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from emodiffusion import fileio
+from emodiffusion.cli.animate import DEFAULT_CHECKPOINT
+from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings
+from emodiffusion.threads import available_cores, default_threads
+from animate_speed import test_signal
+
+SECTION = "## Speed"
+
+
+def wav2vec2_large_xlsr():
+    """wav2vec2-large-xlsr-53's architecture with random weights (its published config's sizes)."""
+    from transformers import Wav2Vec2Config, Wav2Vec2Model
+
+    cfg = Wav2Vec2Config(hidden_size=1024, num_hidden_layers=24, num_attention_heads=16, intermediate_size=4096,
+                         feat_extract_norm="layer", do_stable_layer_norm=True, conv_bias=True,
+                         feat_proj_dropout=0.0, hidden_dropout=0.0, attention_dropout=0.0, layerdrop=0.0,
+                         mask_time_prob=0.0)
+    torch.manual_seed(0)
+    return Wav2Vec2Model(cfg).eval()
+
+
+def paper_size_pipeline() -> EmoDiffusionPipeline:
+    from emodiffusion.models.config import ModelConfig
+    from emodiffusion.models.pipeline import EmoDiffusion
+
+    paper = json.loads(Path("configs/paper.json").read_text())["model"]
+    paper["audio"] = {"kind": "mel", "out_dim": paper["audio"]["out_dim"]}  # the mel front end, not wav2vec2
+    torch.manual_seed(0)
+    model = EmoDiffusion(ModelConfig.from_json(paper, where="configs/paper.json").validate())
+    return EmoDiffusionPipeline(model, PipelineSettings(window_frames=100, overlap_frames=25, steps=50))
+
+
+def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
+    from emodiffusion.models.baselines.registry import BASELINES, build_baseline
+
+    pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
+    s = pipe.settings
+    paper = paper_size_pipeline()
+    tensor = torch.from_numpy(audio)[None]
+    rows = [
+        (f"EmoDiffusion, default ({s.sampler} {s.steps})", lambda: pipe(audio, 16000, seed=0)),
+        ("EmoDiffusion, fastest (dpmpp 5)", lambda: pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)),
+        ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
+        ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
+    ]
+    for name in BASELINES:
+        torch.manual_seed(0)
+        model = build_baseline(name).eval()
+        rows.append((f"{name}-style baseline (default config)",
+                     lambda model=model: model.generate(tensor, generator=torch.Generator().manual_seed(0))))
+    w2v = wav2vec2_large_xlsr()
+    rows.append(("wav2vec2-large-xlsr-53 forward (reference)", lambda: w2v(tensor)))
+    return rows
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with its "## Speed" section replaced by ``section`` (inserted before "## Discussion"
+    or appended when absent); every other section kept."""
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        return pattern.sub(lambda _: section, text, count=1)
+    m = re.search(r"^## Discussion", text, re.M)
+    if m:
+        return text[:m.start()] + section + text[m.start():]
+    return text.rstrip("\n") + "\n\n" + section
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+@torch.no_grad()
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    p.add_argument("--runs", type=int, default=3, help="rounds (each row timed once per round, after a warm-up)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: emodiffusion.threads.default_threads)")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--doc", type=Path, default=Path("docs/results.md"))
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results/speed_table.json"))
+    a = p.parse_args(argv)
+    threads = a.threads or default_threads()
+    torch.set_num_threads(threads)
+    load_start = os.getloadavg()
+    audio = test_signal(a.seconds)
+    rows = build_rows(audio, a.checkpoint)
+    times: dict[str, list[float]] = {name: [] for name, _ in rows}
+    for name, fn in rows:
+        fn()  # warm-up
+    for _ in range(a.runs):
+        for name, fn in rows:
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    ref_name = rows[-1][0]
+    med = {k: statistics.median(v) for k, v in times.items()}
+    ref = med[ref_name]
+    load_end = os.getloadavg()
+    names = [n for n, _ in rows]
+    default, ddim50, paper = med[names[0]] / ref, med[names[2]] / ref, med[names[3]] / ref
+    targets = {"default <= 1/40 of the reference": default <= 1 / 40,
+               "DDIM 50 <= 1.5/40 of the reference": ddim50 <= 1.5 / 40,
+               "paper-size denoisers at DDIM 50 < the reference": paper < 1.0}
+    machine = f"{cpu_name()}, {available_cores()} cores, {threads} torch thread(s); torch {torch.__version__}"
+    result = {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads,
+              "load_average_start": load_start, "load_average_end": load_end, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+              "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
+              "reference": ref_name, "targets": targets}
+    fileio.write_json(a.out, result, overwrite=True)
+    lines = [SECTION, "",
+             f"Made by `python benchmarks/speed_table.py --runs {a.runs}` on {result['date']}: {a.seconds:g} s of speech "
+             f"(benchmarks/animate_speed.py's test signal); median of {a.runs} rounds after a warm-up. {machine}; "
+             f"load average {load_start[0]:.2f} at the start, {load_end[0]:.2f} at the end"
+             + (" (a busy machine: seconds are inflated, the ratios less so)" if max(load_start[0], load_end[0]) > 0.5 * available_cores() else "")
+             + ". Random weights except the shipped checkpoint's rows.", "",
+             "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
+    lines += [f"| {k} | {med[k]:.3f} | {med[k] / ref:.4f} (1/{ref / med[k]:.0f}) |" for k in names]
+    lines += ["", "Targets (issue 14): " + "; ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()) + ".", ""]
+    section = "\n".join(lines) + "\n"
+    fileio.write_text(a.doc, replace_section(a.doc.read_text() if a.doc.exists() else "", section), overwrite=True)
+    print(section)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
