@@ -6,7 +6,8 @@
 Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
 EmoDiffusion at its default settings (the shipped pipeline.json), at its fastest (DPM-Solver++ 5
 steps) and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
-with the mel front end at DDIM 50; the in-project baselines at their default configs; and
+with the mel front end at DDIM 50, as configured (joint attention) and with
+``denoiser.audio_attention = "audio_only"`` (its audio keys/values cached per window); the in-project baselines at their default configs; and
 wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
 downloaded), the paper's frozen encoder, as the reference. The rows are timed in rounds (each
 round times every row once) and the median per row is kept, so a change of load during the run
@@ -49,12 +50,13 @@ def wav2vec2_large_xlsr():
     return Wav2Vec2Model(cfg).eval()
 
 
-def paper_size_pipeline() -> EmoDiffusionPipeline:
+def paper_size_pipeline(audio_attention: str = "joint") -> EmoDiffusionPipeline:
     from emodiffusion.models.config import ModelConfig
     from emodiffusion.models.pipeline import EmoDiffusion
 
     paper = json.loads(Path("configs/paper.json").read_text())["model"]
     paper["audio"] = {"kind": "mel", "out_dim": paper["audio"]["out_dim"]}  # the mel front end, not wav2vec2
+    paper["denoiser"]["audio_attention"] = audio_attention
     torch.manual_seed(0)
     model = EmoDiffusion(ModelConfig.from_json(paper, where="configs/paper.json").validate())
     return EmoDiffusionPipeline(model, PipelineSettings(window_frames=100, overlap_frames=25, steps=50))
@@ -65,13 +67,15 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
 
     pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
     s = pipe.settings
-    paper = paper_size_pipeline()
+    paper, paper_cached = paper_size_pipeline(), paper_size_pipeline("audio_only")
     tensor = torch.from_numpy(audio)[None]
     rows = [
         (f"EmoDiffusion, default ({s.sampler} {s.steps})", lambda: pipe(audio, 16000, seed=0)),
         ("EmoDiffusion, fastest (dpmpp 5)", lambda: pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)),
         ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
+        ("the same with audio-only attention (audio keys/values cached), DDIM 50",
+         lambda: paper_cached(audio, 16000, seed=0)),
     ]
     for name in BASELINES:
         torch.manual_seed(0)
