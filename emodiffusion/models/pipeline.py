@@ -116,11 +116,14 @@ def upgrade_saved_config(config: dict) -> dict:
     """A saved model config from before a setting existed means the setting's old behaviour.
 
     VAE channel standardisation (``normalize``) came later; checkpoints without the key ran
-    without it and have no statistics to load.
+    without it and have no statistics to load. ``denoiser.audio_attention`` too: "joint".
     """
     vae = config.get("vae", {}).get("vae")
     if isinstance(vae, dict) and "normalize" not in vae:
         config = {**config, "vae": {**config["vae"], "vae": {**vae, "normalize": False}}}
+    den = config.get("denoiser")
+    if isinstance(den, dict) and "audio_attention" not in den:  # before issue 14: every token saw every token
+        config = {**config, "denoiser": {**den, "audio_attention": "joint"}}
     return config
 
 
