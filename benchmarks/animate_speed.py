@@ -45,7 +45,7 @@ def main(argv=None) -> int:
             enc(tensor)
 
     def whole(steps):
-        pipe(audio, 16000, steps=steps, seed=0)
+        pipe(audio, 16000, steps=steps, seed=0, sampler="ddim")  # DDIM whatever the checkpoint default
 
     def median(fn, *args) -> float:
         fn(*args)  # warm-up

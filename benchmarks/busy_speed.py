@@ -52,7 +52,8 @@ def main(argv=None) -> int:
     p.add_argument("--others", type=int, default=2)
     p.add_argument("--steps", type=int, default=None)
     p.add_argument("--sampler", default=None)
-    p.add_argument("--settle", type=float, default=5.0, help="seconds for the other processes to load before timing")
+    p.add_argument("--settle", type=float, default=180.0,
+                   help="at most this many seconds for each other process to finish its first file before timing")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/busy_speed.json"))
     a = p.parse_args(argv)
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
@@ -72,8 +73,13 @@ def main(argv=None) -> int:
                    f"--format npz --force {' '.join(extra)} >/dev/null 2>&1; done")
             others.append(subprocess.Popen(["bash", "-c", cmd], env=env, start_new_session=True))
         try:
-            time.sleep(a.settle)
+            deadline = time.time() + a.settle
+            outs = [Path(tmp) / f"out{i}.npz" for i in range(a.others)]
+            while not all(o.exists() for o in outs) and time.time() < deadline:
+                time.sleep(0.5)  # each other process has finished one file: it is loaded and running
+            started = all(o.exists() for o in outs)
             busy = timed(pipe, audio, a.runs, **kw)
+            busy["others_were_running"] = started
         finally:
             for proc in others:  # the loops this script started, by their own process group
                 os.killpg(proc.pid, signal.SIGTERM)
