@@ -5,7 +5,7 @@
 
 Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
 EmoDiffusion at its default settings (the shipped pipeline.json), at its fastest (DPM-Solver++ 5
-steps) and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
+steps under bf16 autocast, not exact: docs/inference.md) and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
 with the mel front end at DDIM 50, as configured (joint attention) and with
 ``denoiser.audio_attention = "audio_only"`` (its audio keys/values cached per window); the in-project baselines at their default configs; and
 wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
@@ -62,6 +62,11 @@ def paper_size_pipeline(audio_attention: str = "joint") -> EmoDiffusionPipeline:
     return EmoDiffusionPipeline(model, PipelineSettings(window_frames=100, overlap_frames=25, steps=50))
 
 
+def fastest(pipe, audio):
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        return pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)
+
+
 def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
     from emodiffusion.models.baselines.registry import BASELINES, build_baseline
 
@@ -71,7 +76,7 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
     tensor = torch.from_numpy(audio)[None]
     rows = [
         (f"EmoDiffusion, default ({s.sampler} {s.steps})", lambda: pipe(audio, 16000, seed=0)),
-        ("EmoDiffusion, fastest (dpmpp 5)", lambda: pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)),
+        ("EmoDiffusion, fastest (dpmpp 5, bf16 autocast: not exact)", lambda: fastest(pipe, audio)),
         ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
         ("the same with audio-only attention (audio keys/values cached), DDIM 50",
@@ -109,6 +114,34 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def targets(ratios: list[float]) -> dict:
+    """Issue 14's "done when" on the ratios of (default, DDIM 50, paper-size) to the reference.
+    "DDIM 50 within 1.5x of that" is read both ways: of the 1/40 budget, and of the reference."""
+    default, ddim50, paper = ratios
+    return {"default <= 1/40 of the reference": default <= 1 / 40,
+            "DDIM 50 <= 1.5/40 of the reference": ddim50 <= 1.5 / 40,
+            "DDIM 50 <= 1.5 x the reference": ddim50 <= 1.5,
+            "paper-size denoisers at DDIM 50 < the reference": paper < 1.0}
+
+
+def render(result: dict) -> str:
+    rows, ref = result["rows"], result["rows"][result["reference"]]["seconds_median"]
+    ls, le = result["load_average_start"], result["load_average_end"]
+    busy = max(ls[0], le[0]) > 0.5 * result.get("cores", 2)
+    lines = [SECTION, "",
+             f"Made by `python benchmarks/speed_table.py --runs {result['rounds']}` on {result['date']}: "
+             f"{result['audio_seconds']:g} s of speech (benchmarks/animate_speed.py's test signal); median of "
+             f"{result['rounds']} rounds after a warm-up. {result['machine']}; load average {ls[0]:.2f} at the start, "
+             f"{le[0]:.2f} at the end" + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
+             + ". Random weights except the shipped checkpoint's rows.", "",
+             "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
+    lines += [f"| {k} | {r['seconds_median']:.3f} | {r['seconds_median'] / ref:.4f} (1/{ref / r['seconds_median']:.0f}) |"
+              for k, r in rows.items()]
+    lines += ["", "Targets (issue 14): " + "; ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
+              + ".", ""]
+    return "\n".join(lines) + "\n"
+
+
 @torch.no_grad()
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -118,7 +151,20 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/speed_table.json"))
+    p.add_argument("--from-json", type=Path, default=None, help="re-render the section from an earlier run's JSON (no timing)")
     a = p.parse_args(argv)
+    if a.from_json is not None:
+        result = json.loads(a.from_json.read_text())
+    else:
+        result = measure(a)
+        fileio.write_json(a.out, result, overwrite=True)
+    section = render(result)
+    fileio.write_text(a.doc, replace_section(a.doc.read_text() if a.doc.exists() else "", section), overwrite=True)
+    print(section)
+    return 0
+
+
+def measure(a) -> dict:
     threads = a.threads or default_threads()
     torch.set_num_threads(threads)
     load_start = os.getloadavg()
@@ -135,31 +181,13 @@ def main(argv=None) -> int:
     ref_name = rows[-1][0]
     med = {k: statistics.median(v) for k, v in times.items()}
     ref = med[ref_name]
-    load_end = os.getloadavg()
     names = [n for n, _ in rows]
-    default, ddim50, paper = med[names[0]] / ref, med[names[2]] / ref, med[names[3]] / ref
-    targets = {"default <= 1/40 of the reference": default <= 1 / 40,
-               "DDIM 50 <= 1.5/40 of the reference": ddim50 <= 1.5 / 40,
-               "paper-size denoisers at DDIM 50 < the reference": paper < 1.0}
     machine = f"{cpu_name()}, {available_cores()} cores, {threads} torch thread(s); torch {torch.__version__}"
-    result = {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads,
-              "load_average_start": load_start, "load_average_end": load_end, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-              "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
-              "reference": ref_name, "targets": targets}
-    fileio.write_json(a.out, result, overwrite=True)
-    lines = [SECTION, "",
-             f"Made by `python benchmarks/speed_table.py --runs {a.runs}` on {result['date']}: {a.seconds:g} s of speech "
-             f"(benchmarks/animate_speed.py's test signal); median of {a.runs} rounds after a warm-up. {machine}; "
-             f"load average {load_start[0]:.2f} at the start, {load_end[0]:.2f} at the end"
-             + (" (a busy machine: seconds are inflated, the ratios less so)" if max(load_start[0], load_end[0]) > 0.5 * available_cores() else "")
-             + ". Random weights except the shipped checkpoint's rows.", "",
-             "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
-    lines += [f"| {k} | {med[k]:.3f} | {med[k] / ref:.4f} (1/{ref / med[k]:.0f}) |" for k in names]
-    lines += ["", "Targets (issue 14): " + "; ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()) + ".", ""]
-    section = "\n".join(lines) + "\n"
-    fileio.write_text(a.doc, replace_section(a.doc.read_text() if a.doc.exists() else "", section), overwrite=True)
-    print(section)
-    return 0
+    return {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads, "cores": available_cores(),
+            "load_average_start": load_start, "load_average_end": os.getloadavg(),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
+            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[names[2]] / ref, med[names[3]] / ref])}
 
 
 if __name__ == "__main__":
