@@ -13,6 +13,8 @@ process, load average recorded):
   vmap_regions   both regions in one torch.func.vmap over stacked weights
   compiled       torch.compile(default) (--compile; compile time reported apart)
   onnxruntime    the denoiser exported to ONNX, run by ONNX Runtime (--onnx; needs onnx, onnxruntime)
+  prefix_alone   the stack over the 6 prefix tokens only (not a model output): 1 minus its ratio is
+                 the share of a step spent on the audio tokens
   audio_only     a same-size denoiser with audio_attention "audio_only": one step with cached audio
                  (needs a retrain, so random weights: speed only)
 and the max abs difference of each variant's output from the default; for bf16 also the
@@ -112,7 +114,16 @@ def main(argv=None) -> int:
     def vmap_regions():
         return torch.vmap(base_denoise)(params, bufs, z, tokens)
 
-    variants = {"default": default, "mask_passed": mask_passed, "sdpa": sdpa, "bf16": bf16, "vmap_regions": vmap_regions}
+    def prefix_alone():  # the stack over the z / timestep / emotion tokens only: a step without its audio
+        outs = []
+        for i, d in enumerate(dens):
+            prefix = [d.latent_proj(z[i]), d.timestep(t)]
+            if d.emotion is not None:
+                prefix.append(d.emotion(torch.full((B,), -1), None))
+            outs.append(d.output_proj(d.transformer(d.pos(torch.cat(prefix, 1)))[:, :d.latent_tokens]))
+        return torch.stack(outs)
+
+    variants = {"default": default, "prefix_alone (cost without audio tokens)": prefix_alone, "mask_passed": mask_passed, "sdpa": sdpa, "bf16": bf16, "vmap_regions": vmap_regions}
     notes = {}
     if a.compile:
         t0 = time.perf_counter()
@@ -134,7 +145,7 @@ def main(argv=None) -> int:
     ref = default()
     diffs = {}
     for name, fn in variants.items():
-        if not name.startswith("audio_only"):
+        if not name.startswith(("audio_only", "prefix_alone")):
             diffs[name] = float((fn() - ref).abs().max())
     times = {k: [] for k in variants}
     for fn in variants.values():

@@ -4,8 +4,8 @@
         [--doc docs/results.md] [--out benchmarks/results/speed_table.json]
 
 Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
-EmoDiffusion at its default settings (the shipped pipeline.json), at its fastest (DPM-Solver++ 5
-steps under bf16 autocast, not exact: docs/inference.md) and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
+EmoDiffusion at its default settings (the shipped pipeline.json: DPM-Solver++ 5 steps, its fastest
+exact setting), the same under bf16 autocast (not exact: docs/inference.md), and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
 with the mel front end at DDIM 50, as configured (joint attention) and with
 ``denoiser.audio_attention = "audio_only"`` (its audio keys/values cached per window); the in-project baselines at their default configs; and
 wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
@@ -62,7 +62,7 @@ def paper_size_pipeline(audio_attention: str = "joint") -> EmoDiffusionPipeline:
     return EmoDiffusionPipeline(model, PipelineSettings(window_frames=100, overlap_frames=25, steps=50))
 
 
-def fastest(pipe, audio):
+def bf16(pipe, audio):
     with torch.autocast("cpu", dtype=torch.bfloat16):
         return pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)
 
@@ -75,8 +75,8 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
     paper, paper_cached = paper_size_pipeline(), paper_size_pipeline("audio_only")
     tensor = torch.from_numpy(audio)[None]
     rows = [
-        (f"EmoDiffusion, default ({s.sampler} {s.steps})", lambda: pipe(audio, 16000, seed=0)),
-        ("EmoDiffusion, fastest (dpmpp 5, bf16 autocast: not exact)", lambda: fastest(pipe, audio)),
+        (f"EmoDiffusion, default ({s.sampler} {s.steps}; the fastest exact setting)", lambda: pipe(audio, 16000, seed=0)),
+        ("EmoDiffusion, dpmpp 5 under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
         ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
         ("the same with audio-only attention (audio keys/values cached), DDIM 50",
