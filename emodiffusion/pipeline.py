@@ -2,9 +2,9 @@
 
     audio file / array --(audio.loading: any rate, mono or stereo -> the model's rate, mono)
       -> windows of the training length (``plan_windows``)
-      -> EmoDiffusion.generate per window, all windows in one batch (models/emodiffusion.py)
-      -> windows joined by a crossfade (``join_windows``); mouth brought to rest in silence
-         (``silence_gate``)
+      -> EmoDiffusion.generate per window, batch_windows windows at a time (models/emodiffusion.py)
+      -> windows joined by a crossfade as they come (``WindowJoiner``, equal to ``join_windows``);
+         mouth brought to rest in silence (``silence_gate``)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
 
 Frames are on the model's own grid (``model.audio.fps``, 25 for the shipped one). Windows: the
@@ -15,32 +15,35 @@ w(i) = (1 - cos(pi (i + 1) / (overlap + 1))) / 2, so the change across a join fr
 by the larger of the two windows' own frame-to-frame changes plus |a - b| * max_i (w(i+1) - w(i)),
 which for a 25-frame overlap is at most 6.3 % of the difference between the two windows there.
 
+Hours of audio run in flat memory: no padded copy of the audio, windows joined as they come,
+the loudness envelope converted one frame window at a time, and a progress bar on stderr for
+files over a minute when stderr is a terminal.
+
 A pipeline folder holds ``emodiffusion.safetensors`` + ``emodiffusion.json`` (the model) and
-``pipeline.json`` (the inference settings below); ``from_pretrained`` / ``save_pretrained`` round
-trip it.
+``pipeline.json`` (``pipeline_settings.PipelineSettings``); ``from_pretrained`` / ``save_pretrained``
+round trip it.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field, fields
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from emodiffusion import fileio
 from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.emotions import EMOTIONS, normalize_emotion
-from emodiffusion.timing import WINDOW_FRAMES, default_overlap
+from emodiffusion.pipeline_settings import MODEL_STEM, PipelineSettings, read_settings, write_pipeline_folder
+from emodiffusion.schedulers import SAMPLERS
 
 #: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "default"
-PIPELINE_JSON = "pipeline.json"
-MODEL_STEM = "emodiffusion"
 DEFAULT_MAX_DURATION = 600.0  # seconds; longer audio needs an explicit --max-duration
+PROGRESS_MIN_SECONDS = 60.0   # a progress bar for files longer than this (on a terminal)
 
 
 # -- windows ------------------------------------------------------------------------------------
@@ -97,17 +100,66 @@ def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) 
     return out.astype(np.float32)
 
 
+class WindowJoiner:
+    """``join_windows`` one window at a time, for audio of any length: frames are handed back as
+    soon as no later window can reach them (they lie before the next window's start), so only
+    the pending overlap is held. The same arithmetic in the same order as join_windows: equal
+    results, bit for bit."""
+
+    def __init__(self, windows: list[Window], frames: int, channels: int):
+        self.windows, self.frames, self.channels = windows, frames, channels
+        self.index = 0        # the next window to add
+        self.done = 0         # frames [0, done) handed back
+        self.covered = 0      # frames [done, covered) pending in self.tail (float64)
+        self.tail = np.zeros((0, channels), dtype=np.float64)
+
+    def add(self, y: np.ndarray) -> np.ndarray:
+        """The next window's output [length, C] -> the frames that became final [k, C] (float32)."""
+        if self.index >= len(self.windows):
+            raise ValueError(f"all {len(self.windows)} windows were already added")
+        w = self.windows[self.index]
+        if y.shape != (w.length, self.channels):
+            raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, self.channels)}")
+        buf = np.zeros((w.stop - self.done, self.channels), dtype=np.float64)
+        buf[: self.covered - self.done] = self.tail
+        n_overlap = max(0, self.covered - w.start)
+        a = w.start - self.done
+        if n_overlap:
+            buf[a:a + n_overlap] = crossfade(buf[a:a + n_overlap], y[:n_overlap])
+        buf[a + n_overlap:] = y[n_overlap:]
+        self.covered = w.stop
+        self.index += 1
+        final = self.windows[self.index].start if self.index < len(self.windows) else self.frames
+        k = final - self.done
+        self.tail, self.done = buf[k:], final
+        return buf[:k].astype(np.float32)
+
+
+def progress_bar(iterable, *, seconds: float, enabled: bool | None = None, stream=None):
+    """``iterable`` wrapped in a tqdm bar on stderr: by default only for audio longer than a minute
+    and when stderr is a terminal (no bar lines in logs or pipes)."""
+    stream = sys.stderr if stream is None else stream
+    if enabled is None:
+        enabled = seconds > PROGRESS_MIN_SECONDS and hasattr(stream, "isatty") and stream.isatty()
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=f"animating {seconds / 60:.1f} min", unit="batch", file=stream, leave=False)
+
+
 # -- silence --------------------------------------------------------------------------------------
 def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) -> np.ndarray:
     """RMS loudness per animation frame of ``hop`` samples (``timing.samples_per_frame``): the
-    window of frame k is centred on sample k * hop."""
-    audio = np.asarray(audio, np.float64)
+    window of frame k is centred on sample k * hop. Each window is converted to float64 on its
+    own, so hours of float32 audio need no float64 copy of the whole."""
+    audio = np.asarray(audio)
     n = frames if frames is not None else int(round(len(audio) / hop))
     half = int(round(hop))  # a window of two hops, centred on the frame time
     out = np.zeros(n)
     for k in range(n):
         c = int(round(k * hop))
-        w = audio[max(0, c - half):c + half]
+        w = audio[max(0, c - half):c + half].astype(np.float64)
         out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
     return out
 
@@ -159,35 +211,6 @@ def _nearest(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 # -- the pipeline -----------------------------------------------------------------------------------
-@dataclass
-class PipelineSettings:
-    window_frames: int = WINDOW_FRAMES  # the training crop length
-    overlap_frames: int | None = None   # crossfade between windows; None: timing.default_overlap(window)
-    steps: int = 50                     # DDIM steps
-    temperature: float = 1.0            # scale of DDIM's starting noise (0: one central animation)
-    average: int = 1                    # > 1: the frame-wise mean of this many samples (the central animation)
-    silence_gate: bool = True
-    silence_floor_db: float = -50.0
-    batch_windows: int = 16             # windows generated together
-    trained_on: dict = field(default_factory=dict)   # corpus, command, date: for the record
-
-    def __post_init__(self):
-        if self.overlap_frames is None:
-            self.overlap_frames = default_overlap(self.window_frames)
-
-    @classmethod
-    def from_json(cls, d: dict, where: str) -> "PipelineSettings":
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
-        s = cls(**d)
-        if not (s.window_frames > 0 and 0 <= s.overlap_frames < s.window_frames):
-            raise ValueError(f"{where}: need window_frames > 0 and 0 <= overlap_frames < window_frames")
-        if not (isinstance(s.average, int) and s.average >= 1):
-            raise ValueError(f"{where}: average must be an integer >= 1, got {s.average!r}")
-        return s
-
-
 class EmoDiffusionPipeline:
     def __init__(self, model, settings: PipelineSettings | None = None, device: str | torch.device = "cpu"):
         self.model = model.to(device).eval()
@@ -211,13 +234,7 @@ class EmoDiffusionPipeline:
         folder = Path(folder)
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder}: no such pipeline folder")
-        settings_path = folder / PIPELINE_JSON
-        settings = PipelineSettings()
-        if settings_path.exists():
-            try:
-                settings = PipelineSettings.from_json(json.loads(settings_path.read_text()), str(settings_path))
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{settings_path}: not valid JSON ({exc})") from None
+        settings = read_settings(folder)
         return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device)
 
     @classmethod
@@ -237,14 +254,7 @@ class EmoDiffusionPipeline:
         return cls(load_emodiffusion(stem), PipelineSettings(window_frames=window_frames, **settings))
 
     def save_pretrained(self, folder: str | Path, *, overwrite: bool = False) -> Path:
-        from emodiffusion.checkpoint import save_module
-
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        save_module(folder / MODEL_STEM, self.model, kind="emodiffusion", config=self.model.cfg.to_json(),
-                    extra={"window_frames": self.settings.window_frames}, overwrite=overwrite)
-        fileio.write_json(folder / PIPELINE_JSON, asdict(self.settings), overwrite=overwrite)
-        return folder
+        return write_pipeline_folder(Path(folder), self.model, self.settings, overwrite=overwrite)
 
     # ---------------------------------------------------------------- inference
     def load(self, source, sample_rate: int | None = None, *, max_duration: float | None = DEFAULT_MAX_DURATION) -> np.ndarray:
@@ -276,27 +286,37 @@ class EmoDiffusionPipeline:
                  fps: float | None = None, emotion: str | None = None, intensity: float | None = None,
                  guidance_scale: float | None = None, temperature: float | None = None,
                  average: int | None = None, max_duration: float | None = DEFAULT_MAX_DURATION,
-                 sampled_blinks: bool = False) -> Animation:
+                 sampled_blinks: bool = False, sampler: str | None = None,
+                 progress: bool | None = None) -> Animation:
         """An Animation at ``fps`` (default: the model's frame rate). ``sampled_blinks``: for a
         central animation (temperature 0 or average > 1), whose eyelids average the blinks away,
-        take the eyeBlink channels from a temperature-1 draw (same seed)."""
+        take the eyeBlink channels from a temperature-1 draw (same seed). ``sampler``: "ddim" or
+        "dpmpp" (default: the settings'). ``progress``: a bar on stderr (None: for audio over a
+        minute when stderr is a terminal)."""
+        sampler = self._sampler(sampler)
         audio = self.load(source, sample_rate, max_duration=max_duration)
         sr, model_fps, s = self.sample_rate, self.fps, self.settings
         spf = self.model.audio_encoder.samples_per_frame
         frames = max(1, int(round(len(audio) / spf)))
         at = lambda frame: int(round(frame * spf))  # noqa: E731  (the first sample of a frame)
         windows = plan_windows(frames, s.window_frames, s.overlap_frames)
-        padded = np.pad(audio, (0, max(0, at(frames) - len(audio))))
         condition = self.emotion_condition(emotion, intensity)
         gen = torch.Generator().manual_seed(int(seed))
-        outputs: list[np.ndarray] = []
-        for b in range(0, len(windows), s.batch_windows):
+
+        def samples(w: Window) -> np.ndarray:  # zeros past the end for this window only (no padded copy)
+            piece = audio[at(w.start):at(w.stop)]
+            return np.pad(piece, (0, at(w.stop) - at(w.start) - len(piece)))
+        joiner = WindowJoiner(windows, frames, len(MODEL_51))
+        parts: list[np.ndarray] = []  # final frames, in order: memory holds the result, not the windows
+        batches = range(0, len(windows), s.batch_windows)
+        for b in progress_bar(batches, seconds=len(audio) / sr, enabled=progress):
             chunk = windows[b:b + s.batch_windows]
-            outputs += self.generate_pieces([padded[at(w.start):at(w.stop)] for w in chunk], generator=gen,
-                                            frames=[w.length for w in chunk], steps=steps,
-                                            guidance_scale=guidance_scale, temperature=temperature,
-                                            average=average, emotion=condition)
-        values = join_windows(windows, outputs, frames)
+            outputs = self.generate_pieces([samples(w) for w in chunk], generator=gen,
+                                           frames=[w.length for w in chunk], steps=steps,
+                                           guidance_scale=guidance_scale, temperature=temperature,
+                                           average=average, emotion=condition, sampler=sampler)
+            parts += [joiner.add(y) for y in outputs]
+        values = np.concatenate(parts)
         if s.silence_gate:
             env = speech_envelope(audio, spf, frames=frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
@@ -309,7 +329,8 @@ class EmoDiffusionPipeline:
         if sampled_blinks and (t == 0 or (s.average if average is None else average) > 1):
             blinks = [MODEL_51.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
             draw = self(audio, sr, steps=steps, seed=seed, emotion=emotion, intensity=intensity,
-                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None)
+                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None,
+                        sampler=sampler, progress=False)
             values[:, blinks] = draw.values[:, blinks]
         fps = model_fps if fps is None else float(fps)
         if fps != model_fps:
@@ -320,12 +341,12 @@ class EmoDiffusionPipeline:
     def generate_pieces(self, pieces: list[np.ndarray], *, generator: torch.Generator, frames: list[int] | None = None,
                         steps: int | None = None, guidance_scale: float | None = None,
                         temperature: float | None = None, average: int | None = None,
-                        emotion: tuple[int, float] | None = None) -> list[np.ndarray]:
+                        emotion: tuple[int, float] | None = None, sampler: str | None = None) -> list[np.ndarray]:
         """One model call for audio pieces at the model's rate -> [frames_i, 51] per piece.
 
         The offline pipeline passes its windows here, emodiffusion.stream its sliding windows.
         ``frames``: each piece's frame count (default: its whole frames); ``emotion``: what
-        ``emotion_condition`` returned.
+        ``emotion_condition`` returned; ``sampler``: "ddim" or "dpmpp" (default: the settings').
         """
         s, spf = self.settings, self.model.audio_encoder.samples_per_frame
         frames = frames or [int(len(p) // spf) for p in pieces]
@@ -340,19 +361,26 @@ class EmoDiffusionPipeline:
         y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=max(frames),
                                    steps=steps or s.steps, generator=generator, guidance_scale=guidance_scale,
                                    temperature=s.temperature if temperature is None else temperature,
-                                   average=s.average if average is None else average, **kw)
+                                   average=s.average if average is None else average,
+                                   sampler=self._sampler(sampler), **kw)
         y = y.float().cpu().numpy()
         return [y[i, :f] for i, f in enumerate(frames)]
+
+    def _sampler(self, sampler: str | None) -> str:
+        sampler = self.settings.sampler if sampler is None else sampler
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
+        return sampler
 
     # For emodiffusion.evaluate: the Predictor protocol.
     name = "emodiffusion"
 
     def predict(self, audio: np.ndarray, frames: int, *, record=None, seed: int = 0,
                 steps: int | None = None, temperature: float | None = None, average: int | None = None,
-                emotion: str | None = None, intensity: float | None = None) -> np.ndarray:
+                emotion: str | None = None, intensity: float | None = None, sampler: str | None = None) -> np.ndarray:
         """[frames, 51] for ``audio`` at the model's rate: the last frame held (or frames cut) to match."""
         y = self(audio, self.sample_rate, seed=seed, steps=steps, temperature=temperature, average=average,
-                 emotion=emotion, intensity=intensity).values
+                 emotion=emotion, intensity=intensity, sampler=sampler).values
         if y.shape[0] < frames:
             y = np.concatenate([y, np.repeat(y[-1:], frames - y.shape[0], axis=0)])
         return y[:frames]

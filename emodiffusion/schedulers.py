@@ -1,4 +1,4 @@
-"""Noise schedules and the DDIM / DDPM sampler: pure tensor maths, no network.
+"""Noise schedules and the DDIM / DDPM and DPM-Solver++ samplers: pure tensor maths, no network.
 
 Closed forms used throughout (abar_t = prod_{s<=t} (1 - beta_s)):
     q(x_t | x_0) = N(sqrt(abar_t) x_0, (1 - abar_t) I)
@@ -8,9 +8,11 @@ Closed forms used throughout (abar_t = prod_{s<=t} (1 - beta_s)):
 Steps are 0-based: t = 0 is the least noisy, t = train_steps - 1 the most.
 
 ``NoiseSchedule`` is the training side of EmoDiffusion's latent diffusion (q_sample, targets,
-conversions between noise and x_0). ``DDIMScheduler`` is the one sampler of the project: EmoDiffusion
+conversions between noise and x_0). ``DDIMScheduler`` is the sampler every model can use: EmoDiffusion
 and the raw-space baselines (MDM, FaceDiffuser) all step with it, each with its own timestep
-spacing (``TIMESTEP_SPACINGS``), as diffusers' ``timestep_spacing`` option does.
+spacing (``TIMESTEP_SPACINGS``), as diffusers' ``timestep_spacing`` option does. ``DPMSolverPP``
+(DPM-Solver++(2M)) visits the same timesteps and reaches DDIM 50's quality in a few steps; the
+shipped pipeline samples with it (``SAMPLERS`` names the two for the pipeline's ``sampler``).
 """
 
 from __future__ import annotations
@@ -167,6 +169,69 @@ class DDIMScheduler:
         return x
 
 
+class DPMSolverPP:
+    """DPM-Solver++ (Lu et al. 2022), multistep, in data (x_0) prediction; order 1 or 2 ("2M").
+
+    Pure, as ``DDIMScheduler``: ``step`` maps x_t to x_prev given the model's output at t and, for
+    order 2, the step before (``previous`` = (its t, its x_0 estimate)); no state is kept. With
+    alpha = sqrt(abar), sigma = sqrt(1 - abar), lambda = log(alpha / sigma), h = lambda_prev - lambda_t:
+        x_prev = (sigma_prev / sigma_t) x - alpha_prev (exp(-h) - 1) D
+    with D = x0_t (order 1: DDIM with eta = 0) or (1 + 1/(2r)) x0_t - 1/(2r) x0_before,
+    r = h_before / h (order 2). The first step is first order (no history) and the last returns
+    the x_0 estimate (abar_prev = 1, h infinite), as diffusers' ``final_sigmas_type="zero"``.
+    """
+
+    def __init__(self, alphas_cumprod: torch.Tensor, *, timestep_spacing: str = "strided",
+                 prediction_type: str = "epsilon", order: int = 2, clip_sample: float = 0.0):
+        if order not in (1, 2):
+            raise ValueError(f"DPM-Solver++ order must be 1 or 2, got {order}")
+        self.ddim = DDIMScheduler(alphas_cumprod, timestep_spacing=timestep_spacing,
+                                  prediction_type=prediction_type, clip_sample=clip_sample)
+        self.alphas_cumprod, self.order = alphas_cumprod, order
+
+    def timesteps(self, steps: int) -> list[int]:
+        return self.ddim.timesteps(steps)
+
+    def predicted_x0(self, output: torch.Tensor, t: int, x: torch.Tensor) -> torch.Tensor:
+        """The x_0 estimate at step t (clamped as DDIM clamps it)."""
+        return self.ddim.step(output, t, None, x)
+
+    def _lambda(self, t: int | None) -> float:
+        a = 1.0 if t is None else float(self.alphas_cumprod[t])
+        return math.log(a ** 0.5 / (1 - a) ** 0.5) if a < 1 else math.inf
+
+    def step(self, output: torch.Tensor, t: int, prev_t: int | None, x: torch.Tensor,
+             previous: tuple[int, torch.Tensor] | None = None) -> torch.Tensor:
+        """x_t -> x_prev; ``prev_t`` None = the last step; ``previous`` (t, x_0 estimate) of the step before."""
+        x0 = self.predicted_x0(output, t, x)
+        if prev_t is None:  # the last step lands on the estimate itself
+            return x0
+        a_t, a_prev = float(self.alphas_cumprod[t]), float(self.alphas_cumprod[prev_t])
+        h = self._lambda(prev_t) - self._lambda(t)
+        d = x0
+        if self.order == 2 and previous is not None:
+            r = (self._lambda(t) - self._lambda(previous[0])) / h
+            d = (1 + 1 / (2 * r)) * x0 - (1 / (2 * r)) * previous[1]
+        return ((1 - a_prev) / (1 - a_t)) ** 0.5 * x - a_prev ** 0.5 * math.expm1(-h) * d
+
+    @torch.no_grad()
+    def sample(self, model_fn: ModelFn, shape: tuple[int, ...], *, steps: int, generator=None, device=None,
+               dtype=torch.float32, x_T: torch.Tensor | None = None) -> torch.Tensor:
+        """The whole reverse process from N(0, I) (or ``x_T``) to x_0 (``generator``: the start only)."""
+        x = x_T if x_T is not None else torch.randn(shape, generator=generator, device=device, dtype=dtype)
+        ts = self.timesteps(steps)
+        previous = None
+        for i, t in enumerate(ts):
+            output = model_fn(x, torch.full((x.shape[0],), t, device=x.device, dtype=torch.long))
+            x, previous = (self.step(output, t, ts[i + 1] if i + 1 < len(ts) else None, x, previous),
+                           (t, self.predicted_x0(output, t, x)))
+        return x
+
+
+#: The samplers of ``NoiseSchedule.sample``: DDIM (eta from the config) and DPM-Solver++(2M).
+SAMPLERS = ("ddim", "dpmpp")
+
+
 class NoiseSchedule:
     """The schedule's tables (float64 on the CPU, cast to the input's dtype/device on use)."""
 
@@ -249,6 +314,27 @@ class NoiseSchedule:
         return self.scheduler(eta=eta, clip_z0=clip_z0).sample(
             eps_fn, shape, steps=steps or self.cfg.sample_steps, generator=generator, device=device, dtype=dtype,
             x_T=z_T)
+
+    @torch.no_grad()
+    def dpmpp_sample(self, eps_fn: ModelFn, shape: tuple[int, ...], *, steps: int | None = None, order: int = 2,
+                     generator: torch.Generator | None = None, device=None, dtype=torch.float32,
+                     z_T: torch.Tensor | None = None, clip_z0: float | None = None) -> torch.Tensor:
+        """DPM-Solver++ from pure noise (or ``z_T``) to z_0, over DDIM's timesteps; as ``ddim_sample``."""
+        solver = DPMSolverPP(self.alphas_cumprod, timestep_spacing="strided", prediction_type="epsilon", order=order,
+                             clip_sample=self.cfg.clip_z0 if clip_z0 is None else clip_z0)
+        return solver.sample(eps_fn, shape, steps=steps or self.cfg.sample_steps, generator=generator,
+                             device=device, dtype=dtype, x_T=z_T)
+
+    def sample(self, sampler: str, eps_fn: ModelFn, shape: tuple[int, ...], **kw) -> torch.Tensor:
+        """Run the named sampler (``SAMPLERS``); ``eta`` applies to DDIM only."""
+        if sampler == "ddim":
+            return self.ddim_sample(eps_fn, shape, **kw)
+        if sampler == "dpmpp":
+            eta = kw.pop("eta", None)
+            if eta:
+                raise ValueError(f"DPM-Solver++ is deterministic: eta must be 0 or unset, got {eta}")
+            return self.dpmpp_sample(eps_fn, shape, **kw)
+        raise ValueError(f"sampler must be one of {', '.join(SAMPLERS)}, got {sampler!r}")
 
 
 def classifier_free_guidance(eps_cond: torch.Tensor, eps_uncond: torch.Tensor, scale: float) -> torch.Tensor:

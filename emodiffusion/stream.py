@@ -36,6 +36,7 @@ from emodiffusion.timing import FPS as MODEL_FPS, SAMPLE_RATE
 HOP_SAMPLES = int(SAMPLE_RATE / MODEL_FPS)   # audio samples per animation frame (640)
 DEFAULT_LOOKAHEAD_MS = 200.0
 DEFAULT_STREAM_STEPS = 2    # DDIM steps: one window per 120 ms of audio must fit in real time on a busy machine
+DEFAULT_STREAM_SAMPLER = "ddim"  # what the streaming figures were measured with, whatever pipeline.json says
 GATE_RAMP = 2               # windowing.silence_gate's ramp: the gate of frame f looks 2 frames ahead
 
 
@@ -79,7 +80,8 @@ class StreamGenerator:
     def __init__(self, pipeline: EmoDiffusionPipeline, *, seed: int = 0, steps: int | None = DEFAULT_STREAM_STEPS,
                  emotion: str | None = None, intensity: float | None = None, temperature: float | None = None,
                  guidance_scale: float | None = None, average: int | None = None,
-                 lookahead_ms: float = DEFAULT_LOOKAHEAD_MS, hop_frames: int = 3, overlap_frames: int = 2):
+                 lookahead_ms: float = DEFAULT_LOOKAHEAD_MS, hop_frames: int = 3, overlap_frames: int = 2,
+                 sampler: str | None = DEFAULT_STREAM_SAMPLER):
         if pipeline.fps != MODEL_FPS or pipeline.sample_rate != SAMPLE_RATE:
             raise ValueError(f"streaming needs a {MODEL_FPS:g} fps, {SAMPLE_RATE} Hz model; this one runs at "
                              f"{pipeline.fps:g} fps, {pipeline.sample_rate} Hz")
@@ -87,7 +89,7 @@ class StreamGenerator:
         self.layout = StreamLayout.for_lookahead(pipeline.settings.window_frames, lookahead_ms, hop_frames, overlap_frames)
         self.seed = int(seed)
         self._gen_kw = dict(steps=steps, guidance_scale=guidance_scale, temperature=temperature, average=average,
-                            emotion=pipeline.emotion_condition(emotion, intensity))
+                            emotion=pipeline.emotion_condition(emotion, intensity), sampler=sampler)
         self._mouth = list(pipeline.model.vae.regions.mouth)
         self._buf = np.zeros(SAMPLE_RATE * 8, np.float32)
         self._base = 0          # absolute sample index of _buf[0]
