@@ -124,3 +124,19 @@ def test_stream_predictor_gives_benchmarks_the_stream(pipe):
     np.testing.assert_array_equal(pred.predict(audio, len(want), seed=2), want)
     longer = pred.predict(audio, len(want) + 3, seed=2)
     assert longer.shape == (len(want) + 3, 51) and (longer[-3:] == want[-1]).all()
+
+
+def test_the_stream_samples_with_ddim_whatever_pipeline_json_says(pipe, monkeypatch):
+    assert pipe.settings.sampler == "dpmpp"  # the shipped default; the streaming figures were measured with DDIM
+    used = []
+    real = pipe.generate_pieces
+
+    def spy(pieces, **kw):
+        used.append(kw["sampler"])
+        return real(pieces, **kw)
+    monkeypatch.setattr(pipe, "generate_pieces", spy)
+    audio = speechlike(1.0, seed=7)
+    stream_frames(pipe, audio, 4000, steps=STEPS, seed=0)
+    stream_frames(pipe, audio, 4000, steps=STEPS, seed=0, sampler="dpmpp")
+    n = len(used) // 2
+    assert n > 0 and used[:n] == ["ddim"] * n and used[n:] == ["dpmpp"] * n
