@@ -94,3 +94,39 @@ def condition(request: EmotionRequest, track: EmotionTrack | None, times: np.nda
     given_i = 1.0 if request.intensity is None else request.intensity
     k = request.weight
     return k * onehot[None] + (1 - k) * probs, k * given_i + (1 - k) * inten
+
+
+def given_condition(emotion: str | None, intensity: float | None, conditioned: bool) -> tuple[int, float] | None:
+    """(label index, intensity) of a given emotion, or None for audio only (the streaming path,
+    which cannot read the whole file first). ``conditioned``: the checkpoint takes an emotion."""
+    if emotion is None and intensity is None:
+        return None
+    request = parse_emotion(emotion, intensity)
+    if request.mode == "none":
+        return None
+    if request.mode != "given":
+        raise EmotionOptionError(f"--emotion {emotion}: give an emotion NAME here (auto and blends read the whole file)")
+    if not conditioned:
+        raise EmotionOptionError("this checkpoint was trained without emotion conditioning: --emotion/--intensity "
+                                 "need a model trained with denoiser.emotion_conditioning=true")
+    return EMOTIONS.index(request.emotion), 1.0 if request.intensity is None else request.intensity
+
+
+def request_for(emotion: str | None, intensity: float | None, conditioned: bool) -> EmotionRequest:
+    """The pipeline's request: audio only when nothing is asked; refused when the checkpoint
+    (``conditioned``: trained with an emotion condition) cannot take the one asked for."""
+    request = NO_EMOTION if emotion is None and intensity is None else parse_emotion(emotion, intensity)
+    if request.mode != "none" and not conditioned:
+        raise EmotionOptionError("this checkpoint was trained without emotion conditioning: --emotion needs a model "
+                                 "trained with denoiser.emotion_conditioning=true (or --emotion none)")
+    return request
+
+
+def window_condition(request: EmotionRequest, cond, start: int, stop: int):
+    """The condition of generation windows [start, stop) for ``EmoDiffusionPipeline.generate_pieces``:
+    hard labels for a given emotion (exactly the training-time condition), soft weights otherwise."""
+    if cond is None:
+        return None
+    if request.mode == "given":
+        return EMOTIONS.index(request.emotion), cond[1][start:stop]
+    return cond[0][start:stop], cond[1][start:stop]

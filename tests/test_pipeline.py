@@ -147,3 +147,15 @@ def test_from_run_reads_the_training_window_saved_with_the_model(pipe, tmp_path)
     with pytest.raises(ValueError, match="window_frames"):
         EmoDiffusionPipeline.from_run(old)
     assert EmoDiffusionPipeline.from_run(old, window_frames=40).settings.window_frames == 40
+
+
+def test_sampler_option(pipe):
+    audio = speech_like(1.5)
+    ddim = pipe(audio, 16000, seed=0).values
+    dpm = pipe(audio, 16000, seed=0, sampler="dpmpp").values
+    assert dpm.shape == ddim.shape and np.all(np.isfinite(dpm)) and not np.allclose(dpm, ddim)
+    assert np.array_equal(dpm, pipe(audio, 16000, seed=0, sampler="dpmpp").values)
+    with pytest.raises(ValueError, match="sampler must be one of ddim, dpmpp"):
+        pipe(audio, 16000, sampler="euler")
+    with pytest.raises(ValueError, match="sampler"):
+        PipelineSettings.from_json({"sampler": "heun"}, "pipeline.json")

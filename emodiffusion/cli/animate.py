@@ -69,7 +69,9 @@ def animate_command(
     fmt: FormatOpt = None,
     fps: OutFps = None,
     checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder (default: the shipped one)"),
-    steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps (default from the checkpoint: 50)"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="sampling steps (default from the checkpoint)"),
+    sampler: Optional[str] = typer.Option(None, "--sampler", help="ddim or dpmpp (DPM-Solver++ 2M; default from "
+                                          "the checkpoint)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed: same seed, same animation"),
     temperature: Optional[float] = typer.Option(None, "--temperature", help="starting-noise scale: 1 diverse (default), "
                                                 "0 one central animation (its blinks come from a sampled draw)"),
@@ -84,6 +86,8 @@ def animate_command(
     track_path: Optional[str] = typer.Option(None, "--track-path", help="audio2face-json only: the audio file named "
                                              "in trackPath (default: the input)"),
     max_duration: float = typer.Option(600.0, "--max-duration", help="refuse audio longer than this many seconds"),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (default: the cores free to this "
+                                          "process, from its affinity and the load average)"),
     force: Force = False,
     skip_existing: bool = typer.Option(False, "--skip-existing", help="leave inputs whose output exists alone "
                                        "(and animate the rest)"),
@@ -101,6 +105,11 @@ def animate_command(
         raise ValueError(f"--steps {steps}: steps must be >= 1")
     if average is not None and average < 1:
         raise ValueError(f"--average {average}: average must be >= 1")
+    from emodiffusion.schedulers import SAMPLERS
+    if sampler is not None and sampler not in SAMPLERS:
+        raise ValueError(f"--sampler {sampler}: sampler must be one of {', '.join(SAMPLERS)}")
+    from emodiffusion.threads import use_threads
+    use_threads(threads)  # a bad count is a ValueError naming --threads
     if track_path is not None and name != "audio2face-json":
         raise ValueError(f"--track-path applies to --format audio2face-json (a2f) only, not {name}")
     if force and skip_existing:
@@ -140,7 +149,7 @@ def animate_command(
         try:
             anim = pipe(src, steps=steps, seed=seed, emotion=None if emotion == "none" else emotion,
                         intensity=intensity, max_duration=max_duration, temperature=temperature, average=average,
-                        reference=reference, sampled_blinks=True)
+                        reference=reference, sampled_blinks=True, sampler=sampler)
         except (AudioError, ValueError) as exc:
             typer.echo(f"error: {exc}", err=True)
             failures += 1

@@ -124,6 +124,22 @@ def frames_for_samples(num_samples: int, sample_rate: int, fps: float) -> int:
     return int(round(num_samples * fps / sample_rate))
 
 
+# The loudness per frame: the pipeline's silence gate and the lip-sync metrics use it.
+def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) -> np.ndarray:
+    """RMS loudness per animation frame of ``hop`` samples (``timing.samples_per_frame``): the
+    window of frame k is centred on sample k * hop. Each window is converted to float64 on its
+    own, so hours of float32 audio need no float64 copy of the whole."""
+    audio = np.asarray(audio)
+    n = frames if frames is not None else int(round(len(audio) / hop))
+    half = int(round(hop))  # a window of two hops, centred on the frame time
+    out = np.zeros(n)
+    for k in range(n):
+        c = int(round(k * hop))
+        w = audio[max(0, c - half):c + half].astype(np.float64)
+        out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
+    return out
+
+
 def stack_subframes(features: torch.Tensor, sub_frames: int, num_frames: int) -> torch.Tensor:
     """[B, >= num_frames * sub, D] -> [B, num_frames, sub * D]: the sub-frames of each frame side by side."""
     B, N, D = features.shape

@@ -1,7 +1,9 @@
 """The whole EmoDiffusion model: audio encoder, dual VAE, one denoiser per part, emotion adapter.
 
-``generate`` runs the paper's inference: audio -> tau_theta -> DDIM in each part's latent space
--> the VAE decoders -> the parts merged into 51 channels.
+``generate`` runs the paper's inference: audio -> tau_theta -> a sampler (DDIM or DPM-Solver++,
+emodiffusion.schedulers) in each part's latent space -> the VAE decoders -> the parts merged into
+51 channels. The audio side of each denoiser is prepared once per window (``LatentDenoiser.prepare``)
+and reused by every sampling step.
 
 epsilon_theta, the conditional latent denoiser of one face region (``LatentDenoiser``), is
 defined here too:
@@ -19,6 +21,8 @@ defined here too:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 
@@ -32,6 +36,22 @@ from emodiffusion.models.vae import DualVAE
 from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance
 
 NULL_EMOTION = -1  # the label of "no emotion given" (the dataset's value for unlabelled clips)
+
+
+@dataclass
+class PreparedAudio:
+    """What ``LatentDenoiser.prepare`` computes once per window: audio tokens [B, T, d] (projected,
+    positions encoded) and their valid-mask [B, T] (None: no padding)."""
+
+    tokens: torch.Tensor
+    mask: torch.Tensor | None
+    cache: list | None = None  # audio_attention "audio_only": per block (keys, values), models/audio_cache.py
+
+    def twice(self) -> "PreparedAudio":
+        """The batch repeated (the conditional and unconditional halves of guidance)."""
+        two = lambda t: torch.cat([t, t])  # noqa: E731
+        return PreparedAudio(two(self.tokens), None if self.mask is None else two(self.mask),
+                             None if self.cache is None else [(two(k), two(v)) for k, v in self.cache])
 
 
 class EmotionEmbedding(nn.Module):
@@ -96,16 +116,40 @@ class LatentDenoiser(nn.Module):
         """Tokens before the audio: z tokens, the timestep, and the emotion token if any."""
         return self.latent_tokens + 1 + (self.emotion is not None)
 
+    def prepare(self, audio: torch.Tensor, audio_mask: torch.Tensor | None = None, *,
+                cached: bool = True) -> PreparedAudio:
+        """The audio side of a call, computed once per window and reused by every sampling step:
+        the projected audio tokens with their positional encoding, and with audio_attention
+        "audio_only" (and ``cached``) their keys and values at every block. The mask is kept even
+        with no padding: dropping it changes PyTorch's attention kernel and the shipped model's
+        output in the last bits (its DDIM output stays bit-identical to the unprepared forward)."""
+        if audio.ndim != 3:
+            raise ValueError(f"audio tokens must be [batch, frames, dim], got {list(audio.shape)}")
+        if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
+            raise ValueError(f"audio_mask must be {list(audio.shape[:2])}, got {list(audio_mask.shape)}")
+        # positions after the prefix (concat) or from 0 (cross): sinusoids are exact per position
+        offset = self.num_prefix if self.cfg.fusion == "concat" else 0
+        tokens = self.pos(self.audio_proj(audio), offset)
+        cache = None
+        if self.cfg.audio_attention == "audio_only" and cached:
+            from emodiffusion.models.audio_cache import audio_stream  # only this option runs it
+
+            cache = audio_stream(self.transformer, tokens, audio_mask)
+        return PreparedAudio(tokens, audio_mask, cache)
+
     def forward(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor,
                 audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
                 intensity: torch.Tensor | None = None) -> torch.Tensor:
+        return self.denoise(z_t, t, self.prepare(audio, audio_mask), emotion, intensity)
+
+    def denoise(self, z_t: torch.Tensor, t: torch.Tensor, audio: PreparedAudio,
+                emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None) -> torch.Tensor:
+        """The model output for z_t given audio from ``prepare``."""
         B = z_t.shape[0]
         if z_t.shape[1:] != (self.latent_tokens, self.latent_dim):
             raise ValueError(f"z_t must be [batch, {self.latent_tokens}, {self.latent_dim}], got {list(z_t.shape)}")
-        if audio.ndim != 3 or audio.shape[0] != B:
-            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.shape)}")
-        if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
-            raise ValueError(f"audio_mask must be {list(audio.shape[:2])}, got {list(audio_mask.shape)}")
+        if audio.tokens.shape[0] != B:
+            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.tokens.shape)}")
         prefix = [self.latent_proj(z_t), self.timestep(t)]
         if self.emotion is not None:
             if emotion is None:
@@ -113,16 +157,25 @@ class LatentDenoiser(nn.Module):
             prefix.append(self.emotion(emotion, intensity))
         elif emotion is not None and bool((emotion != NULL_EMOTION).any()):
             raise ValueError("this denoiser was built without emotion conditioning; pass emotion=None")
-        prefix = torch.cat(prefix, dim=1)
-        audio_tokens = self.audio_proj(audio)
-        if self.cfg.fusion == "concat":
-            seq = self.pos(torch.cat([prefix, audio_tokens], dim=1))
+        prefix = self.pos(torch.cat(prefix, dim=1))
+        audio_mask = audio.mask
+        if audio.cache is not None:
+            from emodiffusion.models.audio_cache import prefix_through_stack
+
+            h = prefix_through_stack(self.transformer, prefix, audio.cache, audio_mask)
+        elif self.cfg.fusion == "concat":
+            seq = torch.cat([prefix, audio.tokens], dim=1)
             mask = None
             if audio_mask is not None:
                 mask = torch.cat([audio_mask.new_ones(B, prefix.shape[1]), audio_mask], dim=1)
-            h = self.transformer(seq, mask)
+            blocked = None
+            if self.cfg.audio_attention == "audio_only":
+                from emodiffusion.models.audio_cache import audio_only_mask
+
+                blocked = audio_only_mask(prefix.shape[1], audio.tokens.shape[1], seq.device)
+            h = self.transformer(seq, mask, blocked)
         else:
-            h = self.transformer(self.pos(prefix), self.pos(audio_tokens), None, audio_mask)
+            h = self.transformer(prefix, audio.tokens, None, audio_mask)
         return self.output_proj(h[:, :self.latent_tokens])
 
     def drop_conditions(self, emotion: torch.Tensor, *, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -132,21 +185,22 @@ class LatentDenoiser(nn.Module):
         drop = torch.rand(emotion.shape, generator=generator, device=emotion.device) < self.cfg.cond_drop_prob
         return torch.where(drop, torch.full_like(emotion, NULL_EMOTION), emotion)
 
-    def guided(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor, audio_mask: torch.Tensor | None,
-               emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
-               scale: float = 1.0) -> torch.Tensor:
-        """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain)."""
+    def guided(self, z_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor | PreparedAudio,
+               audio_mask: torch.Tensor | None = None, emotion: torch.Tensor | None = None,
+               intensity: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+        """The noise estimate with classifier-free guidance on the emotion (scale 1 = plain).
+        ``audio``: raw audio tokens (with ``audio_mask``) or the result of ``prepare``."""
+        if not isinstance(audio, PreparedAudio):
+            audio = self.prepare(audio, audio_mask)
         if self.emotion is None or emotion is None or scale == 1.0:
-            return self(z_t, t, audio, audio_mask, emotion, intensity)
+            return self.denoise(z_t, t, audio, emotion, intensity)
         if emotion.is_floating_point():  # soft weights cannot be batched with null labels
-            eps_cond = self(z_t, t, audio, audio_mask, emotion, intensity)
+            eps_cond = self.denoise(z_t, t, audio, emotion, intensity)
             null = torch.full((emotion.shape[0],), NULL_EMOTION, dtype=torch.long, device=emotion.device)
-            return classifier_free_guidance(eps_cond, self(z_t, t, audio, audio_mask, null, intensity), scale)
+            return classifier_free_guidance(eps_cond, self.denoise(z_t, t, audio, null, intensity), scale)
         null = torch.full_like(emotion, NULL_EMOTION)
-        both = self(torch.cat([z_t, z_t]), torch.cat([t, t]), torch.cat([audio, audio]),
-                    None if audio_mask is None else torch.cat([audio_mask, audio_mask]),
-                    torch.cat([emotion, null]),
-                    None if intensity is None else torch.cat([intensity, intensity]))
+        both = self.denoise(torch.cat([z_t, z_t]), torch.cat([t, t]), audio.twice(), torch.cat([emotion, null]),
+                            None if intensity is None else torch.cat([intensity, intensity]))
         eps_cond, eps_uncond = both.chunk(2)
         return classifier_free_guidance(eps_cond, eps_uncond, scale)
 
@@ -200,7 +254,7 @@ class EmoDiffusion(nn.Module):
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
                  generator: torch.Generator | None = None,
-                 temperature: float = 1.0, average: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+                 temperature: float = 1.0, average: int = 1, sampler: str = "ddim") -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]).
 
         ``temperature`` scales the starting noise of DDIM: 1 samples the learned distribution
@@ -208,7 +262,8 @@ class EmoDiffusion(nn.Module):
         one central, deterministic animation per audio (closer to the average face).
         ``average`` > 1 draws that many samples per audio and returns their frame-wise mean: an
         estimate of the expected motion given the audio (what FBE rewards, docs/metrics.md), at
-        ``average`` times the cost.
+        ``average`` times the cost. ``sampler``: "ddim" or "dpmpp" (DPM-Solver++(2M)),
+        emodiffusion.schedulers.SAMPLERS.
         """
         if average < 1:
             raise ValueError(f"average must be >= 1, got {average}")
@@ -217,7 +272,7 @@ class EmoDiffusion(nn.Module):
             rep = lambda v: None if v is None else v.repeat_interleave(average, dim=0)
             y, mask = self.generate(rep(audio), rep(lengths), num_frames=num_frames, emotion=rep(emotion),
                                     intensity=rep(intensity), steps=steps, eta=eta, guidance_scale=guidance_scale,
-                                    generator=generator, temperature=temperature)
+                                    generator=generator, temperature=temperature, sampler=sampler)
             return y.reshape(B, average, *y.shape[1:]).mean(1), mask[::average]
         was_training = self.training
         self.eval()
@@ -227,8 +282,10 @@ class EmoDiffusion(nn.Module):
             scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
             latents = {}
             for part, denoiser in self.denoisers.items():
-                def eps_fn(z_t, t, denoiser=denoiser):
-                    out = denoiser.guided(z_t, t, cond, mask, emotion, intensity, scale)
+                prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
+
+                def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
+                    out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
                     return self.schedule.output_to_eps(z_t, t, out)
                 shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
                 z_T = None
@@ -236,8 +293,8 @@ class EmoDiffusion(nn.Module):
                     if temperature < 0:
                         raise ValueError(f"temperature must be >= 0, got {temperature}")
                     z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
-                z = self.schedule.ddim_sample(eps_fn, shape, steps=steps, eta=eta, generator=generator,
-                                              device=audio.device, dtype=cond.dtype, z_T=z_T)
+                z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
+                                         device=audio.device, dtype=cond.dtype, z_T=z_T)
                 latents[part] = self.latent_norm[part].denormalize(z)
             return self.vae.decode(latents, mask), mask
         finally:
@@ -248,11 +305,14 @@ def upgrade_saved_config(config: dict) -> dict:
     """A saved model config from before a setting existed means the setting's old behaviour.
 
     VAE channel standardisation (``normalize``) came later; checkpoints without the key ran
-    without it and have no statistics to load.
+    without it and have no statistics to load. ``denoiser.audio_attention`` too: "joint".
     """
     vae = config.get("vae", {}).get("vae")
     if isinstance(vae, dict) and "normalize" not in vae:
         config = {**config, "vae": {**config["vae"], "vae": {**vae, "normalize": False}}}
+    den = config.get("denoiser")
+    if isinstance(den, dict) and "audio_attention" not in den:  # before issue 14: every token saw every token
+        config = {**config, "denoiser": {**den, "audio_attention": "joint"}}
     return config
 
 

@@ -61,6 +61,19 @@ def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference
     return prosody.SpeakerStats.of(prosody.track(audio, sample_rate), where)
 
 
+def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: int, *, reference=None,
+               where: str = "audio") -> EmotionTrack | None:
+    """The emotion track of a take (``reference``: a neutral clip of the same voice at the same
+    rate); None without a reader or without voiced speech to read."""
+    if reader is None:
+        return None
+    ref = None if reference is None else reference_stats(reference, sample_rate, where=f"{where}: reference")
+    try:
+        return reader.read(audio, sample_rate, reference=ref, where=where)
+    except prosody.ProsodyError:
+        return None
+
+
 def smooth(values: np.ndarray, k: int) -> np.ndarray:
     """Centred moving average over k rows (shorter at the ends, so no padding value leaks in)."""
     if k <= 1 or len(values) <= 1:
