@@ -31,6 +31,9 @@ class PipelineSettings:
     silence_gate: bool = True
     silence_floor_db: float = -50.0
     batch_windows: int = 16             # windows generated together
+    # Classifier-free guidance on the emotion when one is given or read (None: the checkpoint's
+    # diffusion.guidance_scale). Above 1 the condition outweighs what the audio alone suggests.
+    guidance_scale: float | None = None
     trained_on: dict = field(default_factory=dict)   # corpus, command, date: for the record
 
     def __post_init__(self):
