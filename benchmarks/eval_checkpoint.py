@@ -69,6 +69,8 @@ def main(argv=None) -> int:
     p.add_argument("--split", default="test")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--sampler", choices=("ddim", "dpmpp"), default=None,
+                   help="default: the checkpoint's (the committed tables: --sampler ddim --steps 50)")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--temperatures", default="1,0", help="starting-noise scales to report (1 = plain sampling)")
     p.add_argument("--averages", default="", help="also report the mean of K samples (temperature 1) for each K listed")
@@ -113,7 +115,8 @@ def main(argv=None) -> int:
     for label, temp, average in settings:
         per_seed = []
         for seed in range(a.seeds if temp > 0 else 1):  # temperature 0 does not depend on the seed
-            preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp, average=average, **kw)
+            preds = [pipe.predict(au, g.shape[0], seed=seed, steps=a.steps, temperature=temp, average=average,
+                                  sampler=a.sampler, **kw)
                      for au, g, kw in zip(audios, gts, given)]
             per_seed.append(region_errors(preds, gts))
             if evaluator is not None:
@@ -126,6 +129,7 @@ def main(argv=None) -> int:
                                  for g, r in zip(gts, recs)], gts)
     result = {"corpus": str(a.corpus), "corpus_name": corpus.meta.get("name"), "split": a.split, "clips": len(recs),
               "checkpoint": str(a.run or a.checkpoint), "seeds": a.seeds, "steps": a.steps or pipe.settings.steps,
+              "sampler": a.sampler or pipe.settings.sampler,
               "vae_reconstruction": vae, "pipeline": pipelines, "mean_face": floor, "mean_face_per_intensity": floor_cells,
               "machine": f"{platform.machine()}, {torch.get_num_threads()} threads", "seconds": time.perf_counter() - t0}
     keys = ["mouth_FBE", "mouth_MAE", "upper_FBE", "upper_MAE", "EBE", "EBE_upper", "FBE", "FDD"]
