@@ -168,9 +168,9 @@ def test_evaluate_command_needs_a_corpus_without_real_speech(tmp_path):
 
     from emodiffusion.cli import app
 
-    r = CliRunner().invoke(app, ["evaluate", "--out", str(tmp_path / "e")])
+    r = CliRunner().invoke(app, ["evaluate", "--output", str(tmp_path / "e")])
     assert r.exit_code == 2 and "--corpus is needed" in r.output
-    r = CliRunner().invoke(app, ["evaluate", "--real-speech", str(tmp_path / "nowhere"), "--out", str(tmp_path / "e")])
+    r = CliRunner().invoke(app, ["evaluate", "--real-speech", str(tmp_path / "nowhere"), "--output", str(tmp_path / "e")])
     assert r.exit_code == 2 and "nowhere: no such folder" in r.output
 
 
@@ -188,7 +188,7 @@ def test_evaluate_command_real_speech_on_one_clip(tmp_path):
         shutil.copy(SPEECH / "misc" / name, tmp_path / "data" / "misc" / name)
     out = tmp_path / "res" / "ev"
     r = CliRunner().invoke(app, ["evaluate", "--real-speech", str(tmp_path / "data"), "--seeds", "1", "--steps", "2",
-                                 "--temperature", "0", "--out", str(out)])
+                                 "--temperature", "0", "--output", str(out)])
     assert r.exit_code == 0, r.output
     doc = json.loads(out.with_suffix(".json").read_text())
     row = next(iter(doc["rows"].values()))
