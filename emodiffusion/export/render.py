@@ -163,6 +163,10 @@ def frames(values: np.ndarray, view: View = View(), workers: int = 1):
         try:
             yield from pool.map(_render_in_worker, list(values), chunksize=4)
         except BrokenProcessPool:
+            # The pool's own clean-up of a broken pool can fail (a cancelled future given an
+            # exception) and leave the surviving workers waiting for ever: end them here.
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
             raise RenderError(f"a render worker process died (killed or out of memory?) with {workers} "
                               "workers; try --workers 1") from None
 
