@@ -107,6 +107,7 @@ def test_every_module_imports(name):
 
 def test_no_file_over_400_lines():
     files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py"), *(ROOT / "benchmarks").rglob("*.py"),
-             *(ROOT / "tools").rglob("*.py")]
+             *(ROOT / "tools").rglob("*.py"), *(ROOT / "web").glob("*.mjs"),
+             *(f for f in (PACKAGE / "serve" / "static").glob("*") if f.suffix in (".js", ".html", ".css"))]
     long = {str(f.relative_to(ROOT)): n for f in files if (n := len(f.read_text().splitlines())) > MAX_LINES}
     assert not long, f"files over {MAX_LINES} lines: {long}"

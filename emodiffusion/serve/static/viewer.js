@@ -8,6 +8,7 @@ import { PlaybackClock } from "./clock.js";
 import { MorphHead, ProceduralHead } from "./heads.js";
 import { Pane } from "./pane.js";
 import { CurvePlot } from "./plot.js";
+import { wireControls } from "./controls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 
 const $ = (selector) => document.querySelector(selector);
@@ -298,102 +299,12 @@ function loop() {
   requestAnimationFrame(loop);
 }
 
-// --- controls ---------------------------------------------------------------------------
+// --- controls (controls.js) ----------------------------------------------------------------
 
-function togglePlay() {
-  if (clock.playing) clock.pause();
-  else clock.play().catch((err) => report("error", `cannot play: ${err.message}`));
-}
-
-function stepFrames(count) {
-  const fps = state.slots[0].animation?.fps ?? 25;
-  clock.pause();
-  clock.seek(clock.now() + count / fps + 1e-6);
-}
-
-function wireControls() {
-  $("#play").addEventListener("click", togglePlay);
-  $("#audio").addEventListener("clockchange", () => {
-    $("#play").textContent = clock.playing ? "Pause" : "Play";
-  });
-  for (const event of ["play", "pause", "ended"]) {
-    $("#audio").addEventListener(event, () => ($("#play").textContent = clock.playing ? "Pause" : "Play"));
-  }
-  const slider = $("#time-slider");
-  slider.addEventListener("pointerdown", () => (scrubbing = true));
-  slider.addEventListener("pointerup", () => (scrubbing = false));
-  slider.addEventListener("input", () => {
-    clock.seek(Number(slider.value));
-    update();
-  });
-  slider.addEventListener("change", () => (scrubbing = false));
-  $("#file-a").addEventListener("change", (e) => pickAnimation(0, e.target));
-  $("#file-b").addEventListener("change", (e) => pickAnimation(1, e.target));
-  $("#file-audio").addEventListener("change", (e) => {
-    const file = e.target.files[0];
-    if (file) loadAudio(URL.createObjectURL(file), file.name);
-  });
-  $("#file-head").addEventListener("change", async (e) => {
-    const file = e.target.files[0];
-    if (file) await loadHead(await file.arrayBuffer(), file.name);
-  });
-  $("#compare").addEventListener("change", (e) => {
-    state.compare = e.target.checked;
-    animationsChanged();
-  });
-  $("#blind").addEventListener("change", (e) => {
-    state.blind = e.target.checked;
-    state.swapped = state.blind && Math.random() < 0.5; // a fresh coin toss each time
-    state.revealed = false;
-    $("#reveal").disabled = !state.blind;
-    animationsChanged();
-  });
-  $("#reveal").addEventListener("click", () => {
-    state.revealed = true;
-    animationsChanged();
-  });
-  $("#head-mode").addEventListener("change", async (e) => {
-    state.headMode = e.target.value;
-    await Promise.all([refreshHead(0), refreshHead(1)]);
-  });
-  const names = state.book.names;
-  const upper = new Set(state.session.blendshapes.upper);
-  $("#all-on").addEventListener("click", () => setEnabled(names, true));
-  $("#all-off").addEventListener("click", () => setEnabled(names, false));
-  $("#upper-only").addEventListener("click", () => {
-    setEnabled(names, false);
-    setEnabled(names.filter((n) => upper.has(n)), true);
-  });
-  $("#mouth-only").addEventListener("click", () => {
-    setEnabled(names, false);
-    setEnabled(names.filter((n) => !upper.has(n)), true);
-  });
-  $("#clear-plot").addEventListener("click", () => {
-    state.plotted = [];
-    animationsChanged();
-  });
-  document.addEventListener("keydown", (event) => {
-    if (event.target.closest("input, select, button, textarea")) return;
-    if (event.code === "Space") togglePlay();
-    else if (event.code === "ArrowRight") stepFrames(1);
-    else if (event.code === "ArrowLeft") stepFrames(-1);
-    else return;
-    event.preventDefault();
-  });
-  document.addEventListener("dragover", (event) => event.preventDefault());
-  document.addEventListener("drop", (event) => {
-    event.preventDefault();
-    for (const file of event.dataTransfer.files) {
-      if (file.type.startsWith("audio/") || file.type.startsWith("video/")) loadAudio(URL.createObjectURL(file), file.name);
-      else file.arrayBuffer().then((buffer) => loadAnimation(state.slots[0].animation ? 1 : 0, buffer, file.name));
-    }
-  });
-}
-
-async function pickAnimation(index, input) {
-  const file = input.files[0];
-  if (file) await loadAnimation(index, await file.arrayBuffer(), file.name);
-}
+const controlsView = {
+  state, clock, update, loadAudio, loadHead, loadAnimation, animationsChanged, refreshHead, setEnabled, report,
+  setScrubbing: (on) => (scrubbing = on),
+};
 
 // --- start --------------------------------------------------------------------------------
 
@@ -411,7 +322,7 @@ async function start() {
   state.plotted = DEFAULT_PLOT.map((n) => state.book.canonical(n)).filter(Boolean);
   channelTable = new ChannelTable($("#channels"), state.book.names, new Set(session.blendshapes.upper),
     { onToggle: setEnabled, onPlot: setPlotted });
-  wireControls();
+  wireControls(controlsView);
   if (session.head) {
     try {
       state.headGlb = await fetchBytes(session.head.url);
