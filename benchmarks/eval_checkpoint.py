@@ -150,8 +150,7 @@ def main(argv=None) -> int:
              f"{result['machine']}; {result['seconds']:.0f} s."]
     if evaluator is not None:
         lines.insert(-1, f"Evaluator accuracy on the ground truth: {result['evaluator_acc_ground_truth']:.3f}.\n")
-    fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)
-    fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    fileio.write_result_files(a.out, result, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

@@ -23,8 +23,7 @@ sys.path.insert(0, str(ROOT))
 import torch  # noqa: E402
 
 from emodiffusion import fileio  # noqa: E402
-from emodiffusion.lipsync import EXTRA_PRONUNCIATIONS, format_markdown, prepare, real_speech_clips, run_benchmark  # noqa: E402
-from emodiffusion.phone_alignment import AlignmentCache  # noqa: E402
+from emodiffusion.lipsync import aligned_clips, format_markdown, run_benchmark  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 
 SETTINGS = [("DDIM 50", "ddim", 50), ("DPM++ 5", "dpmpp", 5)]
@@ -38,8 +37,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "sampler_lipsync")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    clips = prepare(real_speech_clips(args.data),
-                    AlignmentCache(ROOT / "benchmarks" / "results" / "real_speech_alignments", EXTRA_PRONUNCIATIONS))
+    clips = aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
     rows, seconds = [], {}
     for label, sampler, steps in SETTINGS:
         for temp in (1.0, 0.0):

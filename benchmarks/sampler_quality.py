@@ -93,8 +93,7 @@ def main(argv=None) -> int:
               f"Fastest that holds: **{choice}**.",
               f"{result['machine']}; load average at the end {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}; "
               f"{result['seconds']:.0f} s. Times taken under that load: compare the ratios, not the seconds."]
-    fileio.write_json(a.out.with_suffix(".json"), result, overwrite=True)
-    fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    fileio.write_result_files(a.out, result, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

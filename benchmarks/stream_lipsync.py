@@ -24,8 +24,7 @@ sys.path.insert(0, str(ROOT))
 import torch  # noqa: E402
 
 from emodiffusion import fileio  # noqa: E402
-from emodiffusion.lipsync import CONTRASTS, EXTRA_PRONUNCIATIONS, format_markdown, prepare, real_speech_clips, run_benchmark  # noqa: E402
-from emodiffusion.phone_alignment import AlignmentCache  # noqa: E402
+from emodiffusion.lipsync import CONTRASTS, aligned_clips, format_markdown, run_benchmark  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 from emodiffusion.stream import DEFAULT_STREAM_SAMPLER, StreamPredictor  # noqa: E402
 
@@ -40,8 +39,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "stream_lipsync")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    clips = prepare(real_speech_clips(args.data),
-                    AlignmentCache(ROOT / "benchmarks" / "results" / "real_speech_alignments", EXTRA_PRONUNCIATIONS))
+    clips = aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
     pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
     pipe.settings.sampler, pipe.settings.steps = DEFAULT_STREAM_SAMPLER, args.steps
     predictors = {f"offline, {DEFAULT_STREAM_SAMPLER} {args.steps} steps (seed 0)": pipe,

@@ -109,3 +109,10 @@ def write_wav(path, samples: np.ndarray, sample_rate: int, *, overwrite: bool = 
 def read_npy(path) -> np.ndarray:
     """np.load that never unpickles."""
     return np.load(path, allow_pickle=False)
+
+
+def write_result_files(stem: str | os.PathLike, result: dict, markdown: str) -> None:
+    """A benchmark's results: STEM.json (every figure) and STEM.md (its table), each replaced atomically."""
+    stem = Path(stem)
+    write_json(stem.with_suffix(".json"), result, overwrite=True)
+    write_text(stem.with_suffix(".md"), markdown, overwrite=True)

@@ -218,6 +218,11 @@ def real_speech_clips(data: str | Path) -> list[RealClip]:
     return clips
 
 
+def aligned_clips(data: str | Path, cache_dir: str | Path) -> list[RealClip]:
+    """The benchmark's clips under ``data``, loaded and aligned through the cache in ``cache_dir``."""
+    return prepare(real_speech_clips(data), AlignmentCache(cache_dir, EXTRA_PRONUNCIATIONS))
+
+
 def prepare(clips: list[RealClip], cache: AlignmentCache) -> list[RealClip]:
     """Load each clip at 16 kHz and align it (through the cache)."""
     for c in clips:

@@ -68,3 +68,13 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path):
         tmp.write_text("mine")
         fileio.write_text(target, "another writer's", overwrite=True)  # sweeps only dead writers' files
         assert tmp.exists()
+
+
+def test_a_benchmarks_results_are_written_as_json_and_markdown_beside_each_other(tmp_path):
+    import json
+
+    stem = tmp_path / "bench"
+    fileio.write_result_files(stem, {"x": 1.5}, "| x |\n")
+    fileio.write_result_files(stem, {"x": 2.5}, "| y |\n")   # a rerun replaces both
+    assert json.loads((tmp_path / "bench.json").read_text()) == {"x": 2.5}
+    assert (tmp_path / "bench.md").read_text() == "| y |\n"
