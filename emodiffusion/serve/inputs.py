@@ -94,9 +94,13 @@ def check_arkit_json(data, where: str) -> tuple[tuple[str, ...], float, int]:
     return tuple(names), float(fps), len(frames)
 
 
-def arkit_json_bytes(names, fps: float, values: np.ndarray) -> bytes:
-    """ARKit JSON for ``values`` [T, C] in ``names`` order."""
+def arkit_json_bytes(names, fps: float, values: np.ndarray, emotion=None) -> bytes:
+    """ARKit JSON for ``values`` [T, C] in ``names`` order, with the emotion track when given."""
     doc = {"names": list(names), "fps": float(fps), "frames": np.round(values.astype(np.float64), 6).tolist()}
+    if emotion is not None:  # the viewer draws it under the curves (emotion_strip.js)
+        from emodiffusion.export import emotion_track
+
+        doc["emotion"] = emotion_track.to_json(emotion)
     return (json.dumps(doc, separators=(",", ":")) + "\n").encode("utf-8")
 
 
@@ -110,7 +114,8 @@ def _via_exporter(path: Path, npy_fps: float, what: str) -> ServedFile:
     except (ExportError, ValueError) as exc:  # the importers' errors are ValueErrors too
         raise ViewerInputError(str(exc)) from None
     note = "; ".join([f"converted from {what} ({animation.fps:g} fps)", *animation.notes])
-    return ServedFile(path, arkit_json_bytes(MODEL_51, animation.fps, animation.values), "application/json",
+    return ServedFile(path, arkit_json_bytes(MODEL_51, animation.fps, animation.values, animation.emotion),
+                      "application/json",
                       "arkit-json", note)
 
 

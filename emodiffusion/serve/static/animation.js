@@ -5,6 +5,7 @@
 // server (/api/session, built from emodiffusion/blendshapes.py); nothing here spells them.
 
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { parseEmotionTrack } from "./emotion_strip.js";
 
 export class AnimationError extends Error {}
 
@@ -22,7 +23,8 @@ export class NameBook {
 
 export class Animation {
   // names: canonical names; columns: one Float32Array of values per name; times: seconds of each key.
-  constructor({ label, names, columns, times, fps, kind, note = "" }) {
+  // emotion: the file's EmotionTrack (emotion_strip.js) or null.
+  constructor({ label, names, columns, times, fps, kind, note = "", emotion = null }) {
     this.label = label;
     this.names = names;
     this.columns = new Map(names.map((n, i) => [n, columns[i]]));
@@ -30,6 +32,7 @@ export class Animation {
     this.fps = fps;
     this.kind = kind;
     this.note = note;
+    this.emotion = emotion;
   }
 
   get frameCount() {
@@ -120,7 +123,8 @@ export function parseArkitJson(text, label, book) {
     });
   });
   const times = Float64Array.from({ length: count }, (_, i) => i / fps);
-  return new Animation({ label, names, columns, times, fps, kind: "arkit-json" });
+  const emotion = "emotion" in doc ? parseEmotionTrack(doc.emotion, (message) => fail(label, message)) : null;
+  return new Animation({ label, names, columns, times, fps, kind: "arkit-json", emotion });
 }
 
 const INFLUENCES = ".morphTargetInfluences";

@@ -3,7 +3,8 @@
 // frame only copies it and draws the playhead.
 
 const PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22"];
-const MARGIN = { left: 34, right: 8, top: 8, bottom: 18 };
+// Shared with the emotion strip, which draws on the same time axis.
+export const MARGIN = { left: 34, right: 8, top: 8, bottom: 18 };
 
 export class CurvePlot {
   constructor(canvas, onSeek) {

@@ -8,6 +8,7 @@ import { PlaybackClock } from "./clock.js";
 import { MorphHead, ProceduralHead } from "./heads.js";
 import { Pane } from "./pane.js";
 import { CurvePlot } from "./plot.js";
+import { EmotionStrip } from "./emotion_strip.js";
 import { wireControls } from "./controls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 
@@ -39,6 +40,7 @@ const state = {
 const clock = new PlaybackClock($("#audio"));
 const panes = [new Pane($("#pane-a")), new Pane($("#pane-b"))];
 const plot = new CurvePlot($("#plot"), (t) => clock.seek(t));
+const emotionStrip = new EmotionStrip($("#emotion-strip"), (t) => clock.seek(t));
 let channelTable = null; // built once the names arrive from the server
 
 function report(kind, message) {
@@ -173,6 +175,7 @@ function animationsChanged() {
   const series = loaded.filter((slot) => slot.index === 0 || showB)
     .map((slot) => ({ animation: slot.animation, dashed: slot.index === 1, label: shortLabel(slot.index) }));
   plot.setData(series, state.plotted, clock.duration);
+  emotionStrip.setTrack(state.slots[0].animation?.emotion ?? null, clock.duration); // A's track
   updateChannelTable();
   describeFiles(loaded);
 }
@@ -269,6 +272,7 @@ function update() {
     plot.draw(time);
     lastPlotTime = time;
   }
+  const emotion = emotionStrip.draw(time);
   const tableKey = `${paneStates[0].frame}|${paneStates[1].frame}|${state.version}`;
   if (tableKey !== lastTableKey) {
     lastTableKey = tableKey;
@@ -288,6 +292,7 @@ function update() {
     blind: state.blind,
     enabled: Object.fromEntries(state.enabled),
     plotted: [...state.plotted],
+    emotion, // A's emotion at this time, null without a track
     errors: [...state.errors],
     warnings: [...state.warnings],
     loads: state.loads,
