@@ -15,11 +15,7 @@ from tests.browser.support import wait_for  # noqa: E402
 FAKE_MICROPHONE = ("--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream")
 
 
-@pytest.fixture(scope="module")
-def driver():
-    drv = support.browser_or_skip(FAKE_MICROPHONE)
-    yield drv
-    support.stop_chromium(drv)
+driver = support.driver_fixture(FAKE_MICROPHONE)
 
 
 @pytest.fixture(scope="module")

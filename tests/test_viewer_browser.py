@@ -23,11 +23,7 @@ JAW, BROW = MODEL_51.index("jawOpen"), MODEL_51.index("browInnerUp")
 TOL = 1e-4  # float32 influences against the file's 6-decimal values
 
 
-@pytest.fixture(scope="module")
-def driver():
-    drv = support.browser_or_skip()
-    yield drv
-    support.stop_chromium(drv)
+driver = support.driver_fixture()
 
 
 @pytest.fixture()

@@ -25,11 +25,7 @@ def track() -> EmotionTrack:
                         intensity=np.array([0.8, 0.8, 0.3, 0.3], np.float32))
 
 
-@pytest.fixture(scope="module")
-def driver():
-    drv = support.browser_or_skip()
-    yield drv
-    support.stop_chromium(drv)
+driver = support.driver_fixture()
 
 
 @pytest.fixture()

@@ -139,6 +139,20 @@ def browser_or_skip(extra_flags: tuple[str, ...] = ()):
     return start_chromium(extra_flags)
 
 
+def driver_fixture(extra_flags: tuple[str, ...] = ()):
+    """A module-scoped pytest fixture ``driver``: a started Chromium for the module's tests, quit after
+    them (skipped with the reason when a piece is missing). Use: ``driver = support.driver_fixture()``."""
+    import pytest
+
+    @pytest.fixture(scope="module")
+    def driver():
+        drv = browser_or_skip(extra_flags)
+        yield drv
+        stop_chromium(drv)
+
+    return driver
+
+
 def start_chromium(extra_flags: tuple[str, ...] = ()):
     """A Selenium driver on a fresh headless Chromium profile (the caller quits it)."""
     from selenium import webdriver
