@@ -275,6 +275,7 @@ class EmoDiffusionPipeline:
         ``sampler``: "ddim" or "dpmpp" (default: the settings'). ``progress``: a bar on stderr
         (None: for audio over a minute when stderr is a terminal)."""
         sampler = self._sampler(sampler)
+        # nothing asked: no steering code runs (the audio-to-blendshape path stays six modules)
         request = NO_EMOTION if emotion is None and intensity is None else request_for(
             emotion, intensity, self.model.cfg.denoiser.emotion_conditioning)
         audio = self.load(source, sample_rate, max_duration=max_duration)
@@ -289,23 +290,26 @@ class EmoDiffusionPipeline:
             request = NO_EMOTION  # nothing voiced to read: audio only
         cond = None if request.mode == "none" else condition(
             request, track, np.array([(w.start + w.length / 2) / model_fps for w in windows]))
-        gen = torch.Generator().manual_seed(int(seed))
 
         def samples(w: Window) -> np.ndarray:  # zeros past the end for this window only (no padded copy)
             piece = audio[at(w.start):at(w.stop)]
             return np.pad(piece, (0, at(w.stop) - at(w.start) - len(piece)))
-        joiner = WindowJoiner(windows, frames, len(MODEL_51))
-        parts: list[np.ndarray] = []  # final frames, in order: memory holds the result, not the windows
-        batches = range(0, len(windows), s.batch_windows)
-        for b in progress_bar(batches, seconds=len(audio) / sr, enabled=progress):
-            chunk = windows[b:b + s.batch_windows]
-            outputs = self.generate_pieces([samples(w) for w in chunk], generator=gen,
-                                           frames=[w.length for w in chunk], steps=steps,
-                                           guidance_scale=guidance_scale, temperature=temperature,
-                                           average=average, emotion=None if cond is None else window_condition(request, cond, b, b + len(chunk)),
-                                           sampler=sampler)
-            parts += [joiner.add(y) for y in outputs]
-        values = np.concatenate(parts)
+
+        def generate(temperature, average, progress) -> np.ndarray:  # every window, joined as they come
+            gen = torch.Generator().manual_seed(int(seed))
+            joiner = WindowJoiner(windows, frames, len(MODEL_51))
+            parts: list[np.ndarray] = []  # final frames, in order: memory holds the result, not the windows
+            for b in progress_bar(range(0, len(windows), s.batch_windows), seconds=len(audio) / sr, enabled=progress):
+                chunk = windows[b:b + s.batch_windows]
+                outputs = self.generate_pieces(
+                    [samples(w) for w in chunk],
+                    generator=gen, frames=[w.length for w in chunk], steps=steps, guidance_scale=guidance_scale,
+                    temperature=temperature, average=average, sampler=sampler,
+                    emotion=None if cond is None else window_condition(request, cond, b, b + len(chunk)))
+                parts += [joiner.add(y) for y in outputs]
+            return np.concatenate(parts)
+
+        values = generate(temperature, average, progress)
         if s.silence_gate:
             env = speech_envelope(audio, spf, frames=frames)
             values = silence_gate(values, env, list(self.model.vae.regions.mouth), floor_db=s.silence_floor_db)
@@ -316,11 +320,9 @@ class EmoDiffusionPipeline:
         values = np.clip(values, 0.0, 1.0)
         t = s.temperature if temperature is None else temperature
         if sampled_blinks and (t == 0 or (s.average if average is None else average) > 1):
+            # the same windows, condition and seed at temperature 1 (the emotion is not read again)
             blinks = [MODEL_51.index(n) for n in ("eyeBlinkLeft", "eyeBlinkRight")]
-            draw = self(audio, sr, steps=steps, seed=seed, emotion=emotion, intensity=intensity, reference=reference,
-                        guidance_scale=guidance_scale, temperature=1.0, average=1, max_duration=None,
-                        sampler=sampler, progress=False, read_emotion=False)
-            values[:, blinks] = draw.values[:, blinks]
+            values[:, blinks] = np.clip(generate(1.0, 1, False)[:, blinks], 0.0, 1.0)
         fps = model_fps if fps is None else float(fps)
         if fps != model_fps:
             values = resample_linear(values, model_fps, fps, max(1, int(round(len(audio) / sr * fps))))
