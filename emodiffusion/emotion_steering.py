@@ -99,16 +99,11 @@ def condition(request: EmotionRequest, track: EmotionTrack | None, times: np.nda
 def given_condition(emotion: str | None, intensity: float | None, conditioned: bool) -> tuple[int, float] | None:
     """(label index, intensity) of a given emotion, or None for audio only (the streaming path,
     which cannot read the whole file first). ``conditioned``: the checkpoint takes an emotion."""
-    if emotion is None and intensity is None:
-        return None
-    request = parse_emotion(emotion, intensity)
+    request = request_for(emotion, intensity, conditioned)
     if request.mode == "none":
         return None
     if request.mode != "given":
         raise EmotionOptionError(f"--emotion {emotion}: give an emotion NAME here (auto and blends read the whole file)")
-    if not conditioned:
-        raise EmotionOptionError("this checkpoint was trained without emotion conditioning: --emotion/--intensity "
-                                 "need a model trained with denoiser.emotion_conditioning=true")
     return EMOTIONS.index(request.emotion), 1.0 if request.intensity is None else request.intensity
 
 
