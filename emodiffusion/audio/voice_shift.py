@@ -40,6 +40,20 @@ def _pyworld():
         raise RuntimeError(f"pitch / formant shifting needs pyworld: {INSTALL_HINT}") from exc
 
 
+def world_analysis(x: np.ndarray, sample_rate: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """WORLD's analysis of float64 mono ``x`` at FRAME_PERIOD_MS frames: (F0, spectral envelope,
+    aperiodicity), as ``world_synthesis`` takes them back."""
+    pw = _pyworld()
+    f0, t = pw.dio(x, sample_rate, frame_period=FRAME_PERIOD_MS)
+    f0 = pw.stonemask(x, f0, t, sample_rate)
+    return f0, pw.cheaptrick(x, f0, t, sample_rate), pw.d4c(x, f0, t, sample_rate)
+
+
+def world_synthesis(f0: np.ndarray, sp: np.ndarray, ap: np.ndarray, sample_rate: int) -> np.ndarray:
+    return _pyworld().synthesize(np.ascontiguousarray(f0), np.ascontiguousarray(sp), np.ascontiguousarray(ap),
+                                 sample_rate, frame_period=FRAME_PERIOD_MS)
+
+
 def shift_voice(audio: np.ndarray, sample_rate: int, *, semitones: float = 0.0, range_scale: float = 1.0,
                 formant_ratio: float = 1.0) -> np.ndarray:
     """``audio`` (float mono) with F0 moved by ``semitones``, its spread around the mean log F0
@@ -49,11 +63,7 @@ def shift_voice(audio: np.ndarray, sample_rate: int, *, semitones: float = 0.0, 
     x = np.ascontiguousarray(audio, dtype=np.float64)
     if semitones == 0.0 and range_scale == 1.0 and formant_ratio == 1.0 or len(x) == 0:
         return np.asarray(audio, dtype=np.float32)
-    pw = _pyworld()
-    f0, t = pw.dio(x, sample_rate, frame_period=FRAME_PERIOD_MS)
-    f0 = pw.stonemask(x, f0, t, sample_rate)
-    sp = pw.cheaptrick(x, f0, t, sample_rate)
-    ap = pw.d4c(x, f0, t, sample_rate)
+    f0, sp, ap = world_analysis(x, sample_rate)
     voiced = f0 > 0
     if voiced.any():
         logf = np.log(f0[voiced])
@@ -64,6 +74,6 @@ def shift_voice(audio: np.ndarray, sample_rate: int, *, semitones: float = 0.0, 
         bins = np.arange(sp.shape[1], dtype=np.float64)
         src = bins / formant_ratio  # the envelope at f comes from f / ratio: formants move up when > 1
         sp = np.stack([np.interp(src, bins, row, right=row[-1]) for row in sp])
-    y = pw.synthesize(f0, np.ascontiguousarray(sp), ap, sample_rate, frame_period=FRAME_PERIOD_MS)
+    y = world_synthesis(f0, sp, ap, sample_rate)
     y = y[:len(x)] if len(y) >= len(x) else np.pad(y, (0, len(x) - len(y)))
     return y.astype(np.float32)

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from emodiffusion.audio.voice_shift import world_analysis, world_synthesis
 from emodiffusion.emotions import EMOTIONS
-
-FRAME_MS = 5.0
 
 
 @dataclass(frozen=True)
@@ -62,18 +61,10 @@ class WorldAnalysis:
     """One clip analysed once (the expensive part), re-synthesised with any cue."""
 
     def __init__(self, audio: np.ndarray, sample_rate: int):
-        import pyworld
-
-        x = np.asarray(audio, dtype=np.float64)
-        f0, t = pyworld.dio(x, sample_rate, frame_period=FRAME_MS)
-        self.f0 = pyworld.stonemask(x, f0, t, sample_rate)
-        self.sp = pyworld.cheaptrick(x, self.f0, t, sample_rate)
-        self.ap = pyworld.d4c(x, self.f0, t, sample_rate)
+        self.f0, self.sp, self.ap = world_analysis(np.ascontiguousarray(audio, dtype=np.float64), sample_rate)
         self.sample_rate = sample_rate
 
     def render(self, emotion: str, intensity: float, rng: np.random.Generator) -> np.ndarray:
-        import pyworld
-
         c = CUES[emotion]
         k = float(intensity)
         f0, sp, ap = self.f0.copy(), self.sp.copy(), self.ap.copy()
@@ -90,7 +81,6 @@ class WorldAnalysis:
         rate = 1.0 + k * (c.rate - 1.0)
         n_out = max(2, int(round(len(f0) / rate)))
         src = np.minimum(np.round(np.arange(n_out) * rate).astype(int), len(f0) - 1)
-        y = pyworld.synthesize(np.ascontiguousarray(f0[src]), np.ascontiguousarray(sp[src]),
-                               np.ascontiguousarray(ap[src]), self.sample_rate, FRAME_MS)
+        y = world_synthesis(f0[src], sp[src], ap[src], self.sample_rate)
         peak = np.abs(y).max()
         return (y / peak * 0.9 if peak > 0.9 else y).astype(np.float32)  # scaled down, never clipped
