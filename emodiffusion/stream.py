@@ -31,9 +31,7 @@ import torch
 
 from emodiffusion.blendshapes import NUM_CHANNELS
 from emodiffusion.pipeline import EmoDiffusionPipeline, crossfade, silence_gain
-from emodiffusion.timing import FPS as MODEL_FPS, SAMPLE_RATE
-
-HOP_SAMPLES = int(SAMPLE_RATE / MODEL_FPS)   # audio samples per animation frame (640)
+from emodiffusion.timing import FPS as MODEL_FPS, SAMPLE_RATE, SAMPLES_PER_FRAME as HOP_SAMPLES
 DEFAULT_LOOKAHEAD_MS = 200.0
 DEFAULT_STREAM_STEPS = 2    # DDIM steps: one window per 120 ms of audio must fit in real time on a busy machine
 DEFAULT_STREAM_SAMPLER = "ddim"  # what the streaming figures were measured with, whatever pipeline.json says
