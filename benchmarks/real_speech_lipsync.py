@@ -45,7 +45,7 @@ def build_rows(args) -> list[tuple[str, str, object]]:
     for temp, key in ((1.0, "shipped-t1"), (0.0, "shipped-t0")):
         pipe = EmoDiffusionPipeline.from_pretrained(args.checkpoint)
         pipe.settings.temperature = temp
-        rows.append((key, f"shipped checkpoint, temperature {temp:g}" + (" (seed 0)" if temp else ""), pipe))
+        rows.append((key, f"{args.label}, temperature {temp:g}" + (" (seed 0)" if temp else ""), pipe))
     if args.baselines is not None:
         from emodiffusion.checkpoint import read_sidecar
         from emodiffusion.evaluate import BaselinePredictor
@@ -109,6 +109,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "real" / "speech")
     p.add_argument("--checkpoint", type=Path, default=ROOT / "emodiffusion" / "weights" / "default")
+    p.add_argument("--label", default="shipped checkpoint", help="what --checkpoint is, in its rows' labels")
     p.add_argument("--baselines", type=Path, default=None, help="folder of NAME/model baseline checkpoints")
     p.add_argument("--baseline-budget", default="", help="how the baselines were trained (printed in the table)")
     p.add_argument("--corpus", type=Path, default=None, help="corpus for the mean-face row")

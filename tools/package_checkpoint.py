@@ -5,7 +5,10 @@
 
 RUN_DIR is the run's ``train.out_dir``. The training window (``data.max_frames``) is saved with
 the model; only a run trained before that was needs ``--window``. Windows overlap by a quarter
-of their length (``timing.default_overlap``) unless ``--overlap`` says otherwise.
+of their length (``timing.default_overlap``) unless ``--overlap`` says otherwise. ``--settings-from
+DIR`` takes the sampling settings (sampler, steps, temperature, guidance, silence gate) of another
+pipeline folder, e.g. the shipped one, so a new model is measured as it would ship; and with
+``--reader-from DIR`` that folder's emotion reader goes along.
 """
 
 from __future__ import annotations
@@ -15,6 +18,10 @@ import datetime
 from pathlib import Path
 
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.pipeline_settings import PIPELINE_JSON, read_settings
+
+SAMPLING_KEYS = ("steps", "sampler", "temperature", "average", "silence_gate", "silence_floor_db", "batch_windows",
+                 "guidance_scale")
 
 
 def main(argv=None) -> int:
@@ -25,11 +32,23 @@ def main(argv=None) -> int:
     p.add_argument("--overlap", type=int, default=None, help="crossfade frames between windows (default: window / 4)")
     p.add_argument("--corpus", default="")
     p.add_argument("--command", default="")
+    p.add_argument("--settings-from", type=Path, default=None, help="a pipeline folder whose sampling settings to use")
+    p.add_argument("--reader-from", type=Path, default=None, help="a pipeline folder whose emotion reader to include")
     p.add_argument("--force", action="store_true")
     a = p.parse_args(argv)
     trained_on = {"corpus": a.corpus, "command": a.command, "packaged": datetime.date.today().isoformat()}
+    sampling = {}
+    if a.settings_from is not None:
+        if not (a.settings_from / PIPELINE_JSON).exists():
+            raise SystemExit(f"--settings-from {a.settings_from}: no {PIPELINE_JSON} there")
+        given = read_settings(a.settings_from)
+        sampling = {k: getattr(given, k) for k in SAMPLING_KEYS}
     pipe = EmoDiffusionPipeline.from_run(a.run_dir, window_frames=a.window, overlap_frames=a.overlap,
-                                         trained_on=trained_on)
+                                         trained_on=trained_on, **sampling)
+    if a.reader_from is not None:
+        from emodiffusion.models.emotion_reader import FILE_STEM, EmotionReader
+
+        pipe.reader = EmotionReader.load(a.reader_from / FILE_STEM)
     out = pipe.save_pretrained(a.out_dir, overwrite=a.force)
     size = sum(f.stat().st_size for f in out.iterdir())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")

@@ -75,9 +75,15 @@ class DualVAEConfig(JsonMixin):
     mode: str = "dual"                                        # "dual" or "single"
     upper_names: list = field(default_factory=lambda: list(UPPER_FACE_NAMES))
     vae: VAEConfig = field(default_factory=VAEConfig)
+    # beyond the paper (issue 12): the mouth decoder also reads each frame's audio embedding and is
+    # trained in the denoiser stage on the denoiser's own z_0 estimates (docs/model.md)
+    mouth_decoder_audio: bool = False
 
     def validate(self, where: str = "dual_vae") -> None:
         check(self.mode in ("dual", "single"), f"{where}.mode", f"must be 'dual' or 'single', got {self.mode!r}")
+        check(isinstance(self.mouth_decoder_audio, bool), f"{where}.mouth_decoder_audio", "must be true or false")
+        check(not (self.mouth_decoder_audio and self.mode == "single"), f"{where}.mouth_decoder_audio",
+              "needs mode 'dual' (there is no mouth part in the single VAE)")
         for i, name in enumerate(self.upper_names):
             try:
                 canonical(name)

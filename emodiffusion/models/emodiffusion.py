@@ -1,7 +1,8 @@
 """The whole EmoDiffusion model: audio encoder, dual VAE, one denoiser per part, emotion adapter.
 
 ``generate`` runs the paper's inference: audio -> tau_theta -> a sampler (DDIM or DPM-Solver++,
-emodiffusion.schedulers) in each part's latent space -> the VAE decoders -> the parts merged into
+emodiffusion.schedulers) in each part's latent space -> the VAE decoders (with
+``mouth_decoder_audio`` the mouth's also reads tau_theta's frames) -> the parts merged into
 51 channels. The audio side of each denoiser is prepared once per window (``LatentDenoiser.prepare``)
 and reused by every sampling step.
 
@@ -236,7 +237,7 @@ class EmoDiffusion(nn.Module):
         cfg = (cfg or ModelConfig()).validate()
         self.cfg = cfg
         self.audio_encoder = build_audio_encoder(cfg.audio)
-        self.vae = DualVAE(cfg.vae)
+        self.vae = DualVAE(cfg.vae, audio_dim=cfg.audio.out_dim)
         v = cfg.vae.vae
         self.denoisers = nn.ModuleDict({
             part: LatentDenoiser(v.latent_tokens, v.latent_dim, cfg.audio.out_dim, cfg.denoiser)
@@ -296,7 +297,7 @@ class EmoDiffusion(nn.Module):
                 z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
                                          device=audio.device, dtype=cond.dtype, z_T=z_T)
                 latents[part] = self.latent_norm[part].denormalize(z)
-            return self.vae.decode(latents, mask), mask
+            return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
         finally:
             self.train(was_training)
 

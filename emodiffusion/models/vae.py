@@ -4,7 +4,10 @@ Encoder: frames -> Linear to d, prepend learnable distribution tokens (n for mu,
 a skip transformer over [tokens, frames] with the padded frames masked out, read mu and log sigma
 at the token positions, reparameterise to z [B, n, d].
 Decoder: L zero queries plus positional encoding, cross-attending to z, skip transformer, Linear
-back to the channels.
+back to the channels. With ``audio_dim`` (the mouth with ``mouth_decoder_audio``, issue 12) each
+query also gets its frame's audio embedding through a Linear that starts at zero, so the decoder
+can place the mouth frame by frame from the speech while z carries what the audio does not say;
+at zero it is exactly the audio-free decoder.
 """
 
 from __future__ import annotations
@@ -21,13 +24,18 @@ from emodiffusion.models.losses import kl_to_standard_normal, reconstruction_los
 class MotionVAE(nn.Module):
     """A transformer VAE over [B, L, channels] motion with a latent z [B, n, d]."""
 
-    def __init__(self, channels: int, cfg: VAEConfig):
+    def __init__(self, channels: int, cfg: VAEConfig, audio_dim: int = 0):
         super().__init__()
         cfg.validate()
         self.cfg = cfg
         self.channels = channels
         d, n = cfg.latent_dim, cfg.latent_tokens
         self.input_proj = nn.Linear(channels, d)
+        self.audio_in = None
+        if audio_dim:  # skip_init draws no random numbers: every other weight starts as without audio
+            self.audio_in = torch.nn.utils.skip_init(nn.Linear, audio_dim, d)
+            nn.init.zeros_(self.audio_in.weight)  # starts as the audio-free decoder
+            nn.init.zeros_(self.audio_in.bias)
         # mu tokens then log-variance tokens (MLD's "distribution tokens")
         self.distribution_tokens = nn.Parameter(torch.randn(2 * n, d) * 0.02)
         self.pos = SinusoidalPositionalEncoding(d)
@@ -86,8 +94,10 @@ class MotionVAE(nn.Module):
         eps = torch.randn(std.shape, generator=generator, device=std.device, dtype=std.dtype)
         return mu + std * eps, mu, logvar
 
-    def decode(self, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """z [B, n, d] and a valid-mask [B, L] (its width sets L) -> motion [B, L, C].
+    def decode(self, z: torch.Tensor, mask: torch.Tensor, audio: torch.Tensor | None = None) -> torch.Tensor:
+        """z [B, n, d] and a valid-mask [B, L] (its width sets L) -> motion [B, L, C]; ``audio``
+        [B, L, audio_dim]: the audio embedding of each frame, for a decoder built with audio_dim
+        (None there decodes from z alone, as the VAE stage trains it).
 
         Padded frames come out as zeros; they never influence the valid ones (they are masked
         as keys in the queries' self-attention).
@@ -96,7 +106,14 @@ class MotionVAE(nn.Module):
             raise ValueError(f"z must be [batch, {self.cfg.latent_tokens}, {self.cfg.latent_dim}], got {list(z.shape)}")
         if mask.ndim != 2 or mask.shape[0] != z.shape[0]:
             raise ValueError(f"mask must be [batch={z.shape[0]}, frames], got {list(mask.shape)}")
-        queries = self.pos(z.new_zeros(z.shape[0], mask.shape[1], self.cfg.latent_dim))
+        queries = z.new_zeros(z.shape[0], mask.shape[1], self.cfg.latent_dim)
+        if audio is not None:
+            if self.audio_in is None:
+                raise ValueError("this decoder was built without audio (audio_dim 0); pass audio=None")
+            if audio.shape[:2] != mask.shape:
+                raise ValueError(f"audio must be [batch, frames] = {list(mask.shape)} by dim, got {list(audio.shape)}")
+            queries = queries + self.audio_in(audio)
+        queries = self.pos(queries)
         memory = z if self.unpack is None else self.unpack(z).reshape(z.shape[0], -1, self.cfg.latent_dim)
         h = self.decoder(queries, memory, mask)
         y = self.destandardize(self.output_proj(h))
@@ -128,15 +145,17 @@ class DualVAE(nn.Module):
     """Upper-face and mouth VAEs over the 51 channels (``mode="dual"``), or one VAE over all
     51 (``mode="single"``, the ablation). Latents are dicts keyed by part name."""
 
-    def __init__(self, cfg: DualVAEConfig):
+    def __init__(self, cfg: DualVAEConfig, audio_dim: int = 0):
         super().__init__()
         cfg.validate()
         self.cfg = cfg
         self.regions = FaceRegions.from_upper_names(cfg.upper_names)
         if cfg.mode == "dual":
+            if cfg.mouth_decoder_audio and not audio_dim:
+                raise ValueError("model.vae.mouth_decoder_audio needs the audio embedding's size (audio_dim)")
             self.parts = nn.ModuleDict({
                 "upper": MotionVAE(len(self.regions.upper), cfg.vae),
-                "mouth": MotionVAE(len(self.regions.mouth), cfg.vae),
+                "mouth": MotionVAE(len(self.regions.mouth), cfg.vae, audio_dim if cfg.mouth_decoder_audio else 0),
             })
         else:
             self.parts = nn.ModuleDict({"full": MotionVAE(NUM_CHANNELS, cfg.vae)})
@@ -175,12 +194,18 @@ class DualVAE(nn.Module):
         return {name: self.parts[name].encode(x, mask, sample=sample, generator=generator)[0]
                 for name, x in self.split(frames).items()}
 
-    def decode(self, latents: dict[str, torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
-        """{part: z} and a valid-mask [B, L] -> [B, L, 51]."""
+    def decode(self, latents: dict[str, torch.Tensor], mask: torch.Tensor, audio: torch.Tensor | None = None) -> torch.Tensor:
+        """{part: z} and a valid-mask [B, L] -> [B, L, 51]; ``audio`` [B, L, dim] goes to the parts
+        whose decoder reads it (the mouth with mouth_decoder_audio) and is ignored by the others."""
         missing = [p for p in self.part_names if p not in latents]
         if missing:
             raise KeyError(f"decode needs latents for {', '.join(missing)}")
-        return self.merge({name: self.parts[name].decode(latents[name], mask) for name in self.part_names})
+        return self.merge({name: self.parts[name].decode(latents[name], mask, audio if self.reads_audio(name) else None)
+                           for name in self.part_names})
+
+    def reads_audio(self, part: str) -> bool:
+        """Whether that part's decoder takes the audio embedding of each frame."""
+        return self.parts[part].audio_in is not None
 
     def loss(self, frames: torch.Tensor, mask: torch.Tensor | None = None, *,
              generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:

@@ -49,6 +49,9 @@ class StageConfig:
     # beyond the paper: + lambda_audio_motion * (each frame's blendshapes regressed from the audio
     # embedding by a linear head used only in training; docs/model.md, "Audio-motion loss")
     lambda_audio_motion: float = 0.0
+    # beyond the paper (issue 12): with model.vae.mouth_decoder_audio, + lambda_mouth_decoder * (the
+    # mouth decoded, audio-aware decoder trained, from the mouth denoiser's z_0 estimate)
+    lambda_mouth_decoder: float = 0.0
 
     def validate(self, where: str) -> None:
         for name in ("epochs", "batch_size"):
@@ -61,7 +64,7 @@ class StageConfig:
             raise ConfigError(f"{where}.max_steps: must be null or an int >= 1, got {self.max_steps!r}")
         if self.apt_weighting not in ("uniform", "alpha_bar"):
             raise ConfigError(f"{where}.apt_weighting: must be 'uniform' or 'alpha_bar', got {self.apt_weighting!r}")
-        for name in ("lambda_lat", "lambda_apt", "lambda_rec", "lambda_audio_motion"):
+        for name in ("lambda_lat", "lambda_apt", "lambda_rec", "lambda_audio_motion", "lambda_mouth_decoder"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{where}.{name}: must be >= 0, got {getattr(self, name)!r}")
 
@@ -104,6 +107,13 @@ class RunConfig:
     def validate(self) -> "RunConfig":
         self.model.validate()
         self.train.validate()
+        reads, weight = self.model.vae.mouth_decoder_audio, self.train.denoiser.lambda_mouth_decoder
+        if reads and weight <= 0:
+            raise ConfigError("model.vae.mouth_decoder_audio is true, so train.denoiser.lambda_mouth_decoder must be "
+                              "> 0 (the loss that teaches the mouth decoder to read the audio)")
+        if weight > 0 and not reads:
+            raise ConfigError(f"train.denoiser.lambda_mouth_decoder is {weight!r} but model.vae.mouth_decoder_audio "
+                              "is false: no mouth decoder reads the audio")
         return self
 
     def to_json(self) -> dict:

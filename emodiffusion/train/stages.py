@@ -3,7 +3,8 @@ trains, its datasets and how it exports the result (``build_stage(name, ...)``).
 
     vae       the dual VAE on blendshapes (MSE + KL)                 -> <out>/vae/model
     adapter   F_apt on ground-truth upper-face motion (labelled clips) -> <out>/adapter/model
-    denoiser  tau_theta + one denoiser per part; VAE and adapter frozen;
+    denoiser  tau_theta + one denoiser per part; VAE and adapter frozen (except, with
+              mouth_decoder_audio, the mouth decoder, trained on the decoded z_0 estimates);
               upper: L_upper = lambda_lat L_lat + lambda_apt L_apt, mouth: L_lat
                                                                       -> <out>/emodiffusion (the whole model)
 """
@@ -62,16 +63,22 @@ class DenoiserLoss(nn.Module):
     """Trains the audio encoder's trainable part and every part's denoiser."""
 
     def __init__(self, model: EmoDiffusion, lambda_lat: float, lambda_apt: float, apt_weighting: str = "uniform",
-                 lambda_rec: float = 0.0, lambda_audio_motion: float = 0.0):
+                 lambda_rec: float = 0.0, lambda_audio_motion: float = 0.0, lambda_mouth_decoder: float = 0.0):
         super().__init__()
         self.model = model
         self.lambda_lat, self.lambda_apt, self.apt_weighting = lambda_lat, lambda_apt, apt_weighting
         self.lambda_rec, self.lambda_audio_motion = lambda_rec, lambda_audio_motion
+        self.lambda_mouth_decoder = lambda_mouth_decoder
         # training only (not exported): makes the audio embedding carry each frame's motion
         self.audio_motion_head = (nn.Linear(model.cfg.audio.out_dim, NUM_CHANNELS) if lambda_audio_motion > 0
                                   else None)
         freeze(model.vae)
         freeze(model.adapter)
+        self.mouth_decoder = None
+        if lambda_mouth_decoder > 0:
+            self.mouth_decoder = mouth_decoder_modules(model)
+            for p in self.mouth_decoder.parameters():
+                p.requires_grad_(True)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -122,22 +129,38 @@ class DenoiserLoss(nn.Module):
                 rec = self.decoded_motion_loss(part, z_t, t, eps, regions[part], mask)
                 out[f"{part}/rec"] = rec
                 part_total = part_total + self.lambda_rec * rec
+            if part == "mouth" and self.mouth_decoder is not None:
+                dec = self.decoded_motion_loss(part, z_t, t, eps, regions[part], mask, audio=cond)
+                out["mouth/decoder"] = dec
+                part_total = part_total + self.lambda_mouth_decoder * dec
             total = total + part_total
         out["total"] = total
         return out
 
-    def decoded_motion_loss(self, part: str, z_t, t, output, target, mask) -> torch.Tensor:
-        """The VAE's reconstruction loss of the motion decoded (through the frozen decoder, with
-        gradient) from the denoiser's z_0 estimate: it scores the estimate where the metrics do,
-        in motion space, so an uncertain estimate settles on the mean motion, not on the mean
-        latent (whose decoding can be far from any face)."""
+    def decoded_motion_loss(self, part: str, z_t, t, output, target, mask, audio=None) -> torch.Tensor:
+        """The VAE's reconstruction loss of the motion decoded (with gradient) from the denoiser's
+        z_0 estimate: it scores the estimate where the metrics do, in motion space, so an uncertain
+        estimate settles on the mean motion, not on the mean latent (whose decoding can be far from
+        any face). With ``audio`` the decoder reads it (the trained audio-aware mouth decoder:
+        trained on the estimates it will decode at inference, not on the encoder's z)."""
         m = self.model
         vae = m.vae.parts[part]
         z0_hat = m.latent_norm[part].denormalize(m.schedule.output_to_z0(z_t, t, output))
-        return vae.reconstruction_loss(vae.decode(z0_hat, mask), target, mask)
+        return vae.reconstruction_loss(vae.decode(z0_hat, mask, audio), target, mask)
 
 
 @torch.no_grad()
+def mouth_decoder_modules(model: EmoDiffusion) -> nn.ModuleList:
+    """The parts of the mouth VAE that decode (audio input, queries' transformer, output), which
+    the denoiser stage trains with mouth_decoder_audio; its encoder stays frozen (it makes the
+    denoiser's targets)."""
+    if not model.vae.cfg.mouth_decoder_audio:
+        raise ValueError("train.denoiser.lambda_mouth_decoder > 0 needs model.vae.mouth_decoder_audio")
+    mouth = model.vae.parts["mouth"]
+    return nn.ModuleList([mouth.audio_in, mouth.decoder, mouth.output_proj]
+                         + ([mouth.unpack] if mouth.unpack is not None else []))
+
+
 @contextmanager
 def cropping(dataset: ClipDataset, mode: str):
     """The dataset with another crop mode for a measuring pass, restored afterwards."""
@@ -244,7 +267,7 @@ class VAEStage(Stage):
 
     def __init__(self, run: RunConfig, out_dir: Path, device: torch.device):
         super().__init__(run, out_dir, device)
-        self.vae = DualVAE(run.model.vae)
+        self.vae = DualVAE(run.model.vae, audio_dim=run.model.audio.out_dim)
         self.datasets = make_datasets(run)
         fit_channel_stats(self.vae, self.datasets[0])
         self.vae.to(device)
@@ -299,8 +322,10 @@ class DenoiserStage(Stage):
         if sc.lambda_apt > 0:
             warn_if_adapter_cannot_read(adapter_reads_reconstructions(model, self.datasets[0], device))
         self.loss = DenoiserLoss(model, sc.lambda_lat, sc.lambda_apt, sc.apt_weighting, sc.lambda_rec,
-                                 sc.lambda_audio_motion).to(device)
+                                 sc.lambda_audio_motion, sc.lambda_mouth_decoder).to(device)
         self.trainable = nn.ModuleDict({"audio_encoder": model.audio_encoder, "denoisers": model.denoisers})
+        if self.loss.mouth_decoder is not None:
+            self.trainable["mouth_decoder"] = self.loss.mouth_decoder
         if self.loss.audio_motion_head is not None:
             self.trainable["audio_motion_head"] = self.loss.audio_motion_head
         enc = model.audio_encoder
