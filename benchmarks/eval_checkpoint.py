@@ -4,7 +4,8 @@
         [--temperatures 1,0] [--averages 8] [--emotion-given] [--out benchmarks/results/checkpoint_eval]
 
 Reports (1) the VAE's reconstruction error per region (encode the ground truth window by window,
-as the pipeline generates, decode the mean latents, join the windows with the pipeline's
+as the pipeline generates, decode the mean latents (with the window's audio where the mouth
+decoder reads it), join the windows with the pipeline's
 crossfade: mean absolute error and FBE-style L2 per region), and (2) the full pipeline's errors from
 audio alone (mouth-region FBE, upper-face EBE and mean absolute error) next to the trivial
 baseline, the per-emotion mean face (given the true label; also per emotion and intensity).
@@ -45,17 +46,27 @@ def region_errors(preds, gts) -> dict:
 
 
 @torch.no_grad()
-def vae_reconstruction(pipe, gts) -> dict:
-    vae = pipe.model.vae.eval()
+def vae_reconstruction(pipe, gts, audios) -> dict:
+    """Encode each window of the ground truth, decode the mean latent; a mouth decoder that reads
+    the audio (mouth_decoder_audio) gets that window's audio embedding, as in generation."""
+    model = pipe.model.eval()
+    vae = model.vae
+    spf = int(round(model.audio_encoder.samples_per_frame))
     window, overlap = pipe.settings.window_frames, pipe.settings.overlap_frames
     recs = []
-    for g in gts:
+    for g, au in zip(gts, audios):
         windows = plan_windows(g.shape[0], window, overlap)
         outs = []
         for w in windows:
             x = torch.from_numpy(g[w.start:w.stop])[None]
             mask = torch.ones(1, w.length, dtype=torch.bool)
-            outs.append(vae.decode(vae.encode(x, mask), mask)[0].numpy())
+            audio = None
+            if vae.cfg.mouth_decoder_audio:
+                seg = np.zeros(w.length * spf, np.float32)
+                part = au[w.start * spf:w.stop * spf]
+                seg[:len(part)] = part
+                audio, _ = model.audio_encoder(torch.from_numpy(seg)[None], None, w.length)
+            outs.append(vae.decode(vae.encode(x, mask), mask, audio)[0].numpy())
         recs.append(join_windows(windows, outs, g.shape[0]))
     return region_errors(recs, gts)
 
@@ -92,7 +103,7 @@ def main(argv=None) -> int:
     else:
         pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     t0 = time.perf_counter()
-    vae = vae_reconstruction(pipe, gts)
+    vae = vae_reconstruction(pipe, gts, audios)
     pipelines = {}
     settings = [(f"temperature {float(x):g}", float(x), 1) for x in a.temperatures.split(",") if x]
     settings += [(f"mean of {int(k)} samples", 1.0, int(k)) for k in a.averages.split(",") if k]
