@@ -151,8 +151,8 @@ def quality(a) -> None:
         lines.append(f"| {name} | {r['FBE']:.4f} | {r['mouth_FBE']:.4f} | {r['upper_FBE']:.4f} | "
                      f"{(r['FBE'] / base - 1) * 100:+.1f} % | {r['jaw_env_corr']:.3f} | "
                      f"{agree.get(name, 1.0):.3f} |")
-    lines += ["", "The real-speech lip-sync AUC is not measured here: issue 12's benchmark is not in this "
-              "tree; it can score `emodiffusion.stream.StreamPredictor(pipe, steps=...)` as it scores the pipeline."]
+    lines += ["", "The real-speech lip-sync AUC of streamed against offline generation: "
+              "benchmarks/stream_lipsync.py (benchmarks/results/stream_lipsync.md)."]
     write(a.out, {"rows": rows, "jaw_agreement": agree, "clips": [r.id for r in recs],
                   "command": " ".join(sys.argv)}, lines)
 

@@ -77,6 +77,17 @@ def test_reader_reads_a_track_and_round_trips_its_file(tmp_path):
         EmotionReader.load(tmp_path / "x")
 
 
+def test_reader_reads_under_bf16_autocast():
+    """The speed benchmark's bf16 row runs the whole pipeline, reader included, under autocast."""
+    torch.manual_seed(0)
+    reader = EmotionReader(ReaderConfig(hop_s=0.25))
+    plain = reader.read(voice(200.0, seconds=4.0), SR)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        track = reader.read(voice(200.0, seconds=4.0), SR)
+    assert track.probabilities.dtype == np.float32 and np.allclose(track.probabilities.sum(1), 1.0, atol=1e-5)
+    assert np.allclose(track.probabilities, plain.probabilities, atol=0.05)
+
+
 def test_summary_line_names_each_stretch():
     p = np.zeros((4, 9), np.float32)
     p[:2, EMOTIONS.index("angry")] = 0.7

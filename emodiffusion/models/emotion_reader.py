@@ -114,8 +114,9 @@ class EmotionReader(nn.Module):
         self.eval()
         wins, x = clip_features(audio, sample_rate, self.cfg, reference, where)
         logits, inten = self(torch.from_numpy(x))
-        probs = smooth(torch.softmax(logits, -1).numpy().astype(np.float64), self.cfg.smooth_windows)
-        inten = smooth(inten.numpy().astype(np.float64), self.cfg.smooth_windows)
+        # .double() first: under bf16 autocast the outputs are bfloat16, which numpy cannot take
+        probs = smooth(torch.softmax(logits.double(), -1).numpy(), self.cfg.smooth_windows)
+        inten = smooth(inten.double().numpy(), self.cfg.smooth_windows)
         times = np.array([(a + b) / 2 for a, b in wins])
         return EmotionTrack(times.astype(np.float32), probs.astype(np.float32), inten.astype(np.float32))
 
