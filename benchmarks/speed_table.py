@@ -75,6 +75,8 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
     tensor = torch.from_numpy(audio)[None]
     rows = [
         (f"EmoDiffusion, default ({s.sampler} {s.steps}; the fastest exact setting)", lambda: pipe(audio, 16000, seed=0)),
+        ("the same without reading the emotion (read_emotion=False; animate reads it to print it)",
+         lambda: pipe(audio, 16000, seed=0, read_emotion=False)),
         ("EmoDiffusion, dpmpp 5 under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
         ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
@@ -186,7 +188,7 @@ def measure(a) -> dict:
             "load_average_start": load_start, "load_average_end": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
-            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[names[2]] / ref, med[names[3]] / ref])}
+            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[names[3]] / ref, med[names[4]] / ref])}
 
 
 if __name__ == "__main__":
