@@ -115,7 +115,7 @@ def main(argv=None) -> int:
             "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
             "real_clips": len(clips), "real_frames": rows["loudness"]["real"]["t1"]["clean"]["frames"],
             "corpus": str(a.corpus), "wall_seconds": time.time() - t0}
-    lines = [f"# Mouth designs: real speech first, synthetic second", "",
+    lines = ["# Mouth designs: real speech first, synthetic second", "",
              f"`{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before:.1f} before, "
              f"{meta['load_average_1min']['after']:.1f} after; {meta['wall_seconds'] / 60:.1f} min). Real speech: "
              f"{len(clips)} clips, {meta['real_frames']} frames, lag-0 AUC open vs closure+silence / open vs bilabial / "
