@@ -1,6 +1,6 @@
 """Load on the HTTP service: requests/s and latency at 1, 4 and 16 clients; memory over 1,000 requests.
 
-    .venv/bin/python benchmarks/service_load.py [--steps 4] [--workers 2] [--memory-requests 1000]
+    .venv/bin/python benchmarks/service_load.py [--steps N] [--workers 2] [--memory-requests 1000]
         [--out benchmarks/results/service_load]
 
 Starts ``emodiffusion serve`` as its own process on a free loopback port (queue 32, so no 503 at
@@ -52,7 +52,7 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError("no VmRSS")
 
 
-async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int, *,
+async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int | None, *,
                   total: int | None = None) -> tuple[list[float], list[int], float]:
     """``n`` clients posting in a loop, ``per_client`` requests each (or ``total`` spread over them)."""
     lat, codes = [], []
@@ -62,7 +62,7 @@ async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int, *
             for _ in range(count):
                 t = time.perf_counter()
                 r = await c.post("/v1/animate", files={"audio": ("clip.wav", audio, "audio/wav")},
-                                 data={"format": "npy", "steps": str(steps)})
+                                 data={"format": "npy", **({} if steps is None else {"steps": str(steps)})})
                 lat.append(time.perf_counter() - t)
                 codes.append(r.status_code)
         t0 = time.perf_counter()
@@ -72,7 +72,7 @@ async def clients(url: str, n: int, per_client: int, audio: bytes, steps: int, *
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=None, help="sampling steps per request (default: the checkpoint's)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--per-client", type=int, default=2)
     ap.add_argument("--clients", default="1,4,16")
@@ -119,8 +119,9 @@ def main() -> None:
         server.wait(30)
     lines = [f"`emodiffusion serve` ({a.workers} workers, one torch thread each, queue 32) on 127.0.0.1, clients in "
              f"another process on the same {os.cpu_count()}-CPU machine ({platform.machine()}) shared with other jobs. "
-             f"10 s clips of LJ Speech, npy output, {a.steps} DDIM steps (not the checkpoint's 50: to fit the time on "
-             f"this machine), {a.per_client} requests per client; load average at the end of each row.", "",
+             "10 s clips of LJ Speech, npy output, " + ("the checkpoint's sampler and steps" if a.steps is None else
+                                                         f"{a.steps} steps of the checkpoint's sampler")
+             + f", {a.per_client} requests per client; load average at the end of each row.", "",
              "| clients | requests (200) | requests/s | p50 (ms) | p95 (ms) | p99 (ms) | load avg |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['clients']} | {r['requests']} ({r['ok']}) | {r['rps']:.2f} | {r['p50_ms']:.0f} | "
