@@ -18,6 +18,15 @@ def shared_dir() -> Path:
     return SHARED
 
 
+@pytest.fixture(scope="session")
+def tiny_corpus(tmp_path_factory) -> Path:
+    """8 clips of random audio and smooth random faces, 20 frames each: enough for a training run
+    of every stage (read only; each test trains into its own tmp_path)."""
+    from tests.helpers import make_tiny_corpus
+
+    return make_tiny_corpus(tmp_path_factory.mktemp("corpus") / "c", n_clips=8, frames=20)
+
+
 @pytest.fixture(autouse=True, scope="session")
 def one_torch_thread():
     """The tests' models are tiny: one thread is fastest, and far faster on a shared, busy machine."""

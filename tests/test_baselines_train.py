@@ -17,16 +17,10 @@ from emodiffusion.models.baselines.registry import load_baseline
 from emodiffusion.train.baselines import baseline_config, main, train_baseline
 from emodiffusion.models.config import ConfigError
 from emodiffusion.train.config import load_run_config
-from tests.helpers import make_tiny_corpus
 from tests.test_baselines import TINY, tiny_model
 
 REPO = Path(__file__).resolve().parents[1]
 TINY_RUN = REPO / "configs" / "tiny-test.json"
-
-
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    return make_tiny_corpus(tmp_path_factory.mktemp("corpus") / "c", n_clips=8, frames=20)
 
 
 def tiny_run(corpus: Path, out: Path, *extra: str):
@@ -35,8 +29,8 @@ def tiny_run(corpus: Path, out: Path, *extra: str):
 
 
 @pytest.mark.parametrize("name", ["faceformer", "codetalker"])
-def test_train_with_the_project_trainer_then_evaluate(name, corpus, tmp_path):
-    run = tiny_run(corpus, tmp_path / "run")
+def test_train_with_the_project_trainer_then_evaluate(name, tiny_corpus, tmp_path):
+    run = tiny_run(tiny_corpus, tmp_path / "run")
     cfg = baseline_config(name, run, TINY[name])
     assert cfg.audio == run.model.audio  # the same audio front end as EmoDiffusion's run
     path = train_baseline(name, run, cfg)
@@ -47,7 +41,7 @@ def test_train_with_the_project_trainer_then_evaluate(name, corpus, tmp_path):
         assert log[0].startswith("step,epoch,lr") and len(log) >= 3, stage
     model = load_baseline(path)
     predictor = BaselinePredictor(model)
-    result = evaluate(predictor, Corpus(corpus), "test")
+    result = evaluate(predictor, Corpus(tiny_corpus), "test")
     assert result["predictor"] == name and result["clips"] >= 1
     assert np.isfinite(result["summary"]["FBE"]["mean"])
     assert name in format_markdown([result])
@@ -55,8 +49,8 @@ def test_train_with_the_project_trainer_then_evaluate(name, corpus, tmp_path):
         train_baseline(name, run, cfg)
 
 
-def test_resume_continues_and_stops_early(corpus, tmp_path):
-    run = tiny_run(corpus, tmp_path / "run", "train.denoiser.max_steps=3")
+def test_resume_continues_and_stops_early(tiny_corpus, tmp_path):
+    run = tiny_run(tiny_corpus, tmp_path / "run", "train.denoiser.max_steps=3")
     cfg = baseline_config("mdm", run, TINY["mdm"])
     assert train_baseline("mdm", run, cfg, stop_after=1) is None
     assert not (tmp_path / "run" / "baselines" / "mdm" / "model.json").exists()
@@ -66,11 +60,11 @@ def test_resume_continues_and_stops_early(corpus, tmp_path):
     assert max(steps) == 3 and path.exists()
 
 
-def test_command_line_and_its_errors(corpus, tmp_path):
+def test_command_line_and_its_errors(tiny_corpus, tmp_path):
     bl = tmp_path / "facediffuser.json"
     bl.write_text(json.dumps({"comment": "tiny", **TINY["facediffuser"]}))
     args = ["facediffuser", "--run-config", str(TINY_RUN), "--baseline-config", str(bl),
-            f"data.corpus={corpus}", f"train.out_dir={tmp_path / 'run'}", "train.denoiser.max_steps=1"]
+            f"data.corpus={tiny_corpus}", f"train.out_dir={tmp_path / 'run'}", "train.denoiser.max_steps=1"]
     main(args)
     model = load_baseline(tmp_path / "run" / "baselines" / "facediffuser" / "model")
     assert model.cfg.d_model == TINY["facediffuser"]["d_model"]
@@ -117,8 +111,8 @@ def tiny_wav2vec2(tmp_path_factory):
     mp.undo()
 
 
-def test_wav2vec2_front_end_uses_the_feature_cache(corpus, tmp_path, tiny_wav2vec2):
-    run = tiny_run(corpus, tmp_path / "run", "model.audio.kind=wav2vec2", f"model.audio.model_dir={tiny_wav2vec2}",
+def test_wav2vec2_front_end_uses_the_feature_cache(tiny_corpus, tmp_path, tiny_wav2vec2):
+    run = tiny_run(tiny_corpus, tmp_path / "run", "model.audio.kind=wav2vec2", f"model.audio.model_dir={tiny_wav2vec2}",
                    "train.augment.enabled=false")
     cfg = baseline_config("faceformer", run, {**TINY["faceformer"], "autoregressive": False})
     assert cfg.audio.kind == "wav2vec2"
@@ -131,18 +125,18 @@ def test_wav2vec2_front_end_uses_the_feature_cache(corpus, tmp_path, tiny_wav2ve
     assert pred.shape == (9, 51) and np.isfinite(pred).all()
 
 
-def test_evaluate_command_on_a_saved_baseline(corpus, tmp_path):
+def test_evaluate_command_on_a_saved_baseline(tiny_corpus, tmp_path):
     from typer.testing import CliRunner
 
     from emodiffusion.cli import app
 
-    run = tiny_run(corpus, tmp_path / "run")
+    run = tiny_run(tiny_corpus, tmp_path / "run")
     train_baseline("faceformer", run, baseline_config("faceformer", run, TINY["faceformer"]))
     stem = tmp_path / "run" / "baselines" / "faceformer" / "model"
     out = tmp_path / "eval"
-    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(stem), "--seeds", "1",
+    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(tiny_corpus), "--baseline", str(stem), "--seeds", "1",
                                  "--window", "20", "--output", str(out)])
     assert r.exit_code == 0, r.output
     assert json.loads(out.with_suffix(".json").read_text())["predictor"] == "faceformer"
-    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(corpus), "--baseline", str(tmp_path / "nope"), "--output", str(out) + "2"])
+    r = CliRunner().invoke(app, ["evaluate", "--corpus", str(tiny_corpus), "--baseline", str(tmp_path / "nope"), "--output", str(out) + "2"])
     assert r.exit_code != 0 and "nope.json: not found" in r.output

@@ -11,7 +11,6 @@ from emodiffusion.models.emodiffusion import EmoDiffusion, load_emodiffusion
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import DenoiserLoss
-from tests.helpers import make_tiny_corpus
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "tiny-test.json"
@@ -99,14 +98,9 @@ def test_negative_weights_are_refused_with_the_key():
         load_run_config(TINY, ["train.denoiser.lambda_audio_motion=-0.5"])
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    return make_tiny_corpus(tmp_path_factory.mktemp("corpus") / "c", n_clips=8, frames=20)
-
-
-def test_a_run_with_both_losses_logs_them_and_exports_without_the_head(corpus, tmp_path):
+def test_a_run_with_both_losses_logs_them_and_exports_without_the_head(tiny_corpus, tmp_path):
     out = tmp_path / "run"
-    assert run_training("all", TINY, [f"data.corpus={corpus}", f"train.out_dir={out}",
+    assert run_training("all", TINY, [f"data.corpus={tiny_corpus}", f"train.out_dir={out}",
                                       "model.diffusion.prediction=sample", "train.denoiser.lambda_rec=1",
                                       "train.denoiser.lambda_audio_motion=1"])
     header = (out / "denoiser" / "log.csv").read_text().splitlines()[0].split(",")

@@ -14,7 +14,6 @@ from emodiffusion.models.vae import DualVAE, MotionVAE
 from emodiffusion.train import run_training
 from emodiffusion.train.config import load_run_config
 from emodiffusion.train.stages import DenoiserLoss
-from tests.helpers import make_tiny_corpus
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "tiny-test.json"
@@ -102,14 +101,9 @@ def test_the_decoder_loss_trains_the_mouth_decoder_and_audio_encoder_and_nothing
     assert all(p.grad is None for p in model.vae.parts["upper"].parameters())
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> Path:
-    return make_tiny_corpus(tmp_path_factory.mktemp("corpus") / "c", n_clips=8, frames=20)
-
-
-def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(corpus, tmp_path):
+def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(tiny_corpus, tmp_path):
     out = tmp_path / "run"
-    assert run_training("all", TINY, [f"data.corpus={corpus}", f"train.out_dir={out}",
+    assert run_training("all", TINY, [f"data.corpus={tiny_corpus}", f"train.out_dir={out}",
                                       "model.diffusion.prediction=sample", *ON])
     assert "mouth/decoder" in (out / "denoiser" / "log.csv").read_text().splitlines()[0].split(",")
     model = load_emodiffusion(out / "emodiffusion")
