@@ -46,28 +46,33 @@ def region_errors(preds, gts) -> dict:
 
 
 @torch.no_grad()
-def vae_reconstruction(pipe, gts, audios) -> dict:
-    """Encode each window of the ground truth, decode the mean latent; a mouth decoder that reads
-    the audio (mouth_decoder_audio) gets that window's audio embedding, as in generation."""
+def vae_round_trip(pipe, face: np.ndarray, audio: np.ndarray, *, clamp: bool = False) -> np.ndarray:
+    """Encode each window of ``face`` [frames, 51] as the pipeline cuts it, decode the mean latent
+    (a mouth decoder that reads the audio, mouth_decoder_audio, gets that window's audio embedding,
+    as in generation; zeros past the end), optionally clipped to 0..1 per window, and join the
+    windows with the pipeline's crossfade."""
     model = pipe.model.eval()
     vae = model.vae
     spf = int(round(model.audio_encoder.samples_per_frame))
-    window, overlap = pipe.settings.window_frames, pipe.settings.overlap_frames
-    recs = []
-    for g, au in zip(gts, audios):
-        windows = plan_windows(g.shape[0], window, overlap)
-        outs = []
-        for w in windows:
-            x = torch.from_numpy(g[w.start:w.stop])[None]
-            mask = torch.ones(1, w.length, dtype=torch.bool)
-            audio = None
-            if vae.cfg.mouth_decoder_audio:
-                seg = np.zeros(w.length * spf, np.float32)
-                part = au[w.start * spf:w.stop * spf]
-                seg[:len(part)] = part
-                audio, _ = model.audio_encoder(torch.from_numpy(seg)[None], None, w.length)
-            outs.append(vae.decode(vae.encode(x, mask), mask, audio)[0].numpy())
-        recs.append(join_windows(windows, outs, g.shape[0]))
+    windows = plan_windows(face.shape[0], pipe.settings.window_frames, pipe.settings.overlap_frames)
+    outs = []
+    for w in windows:
+        x = torch.from_numpy(face[w.start:w.stop].astype(np.float32))[None]
+        mask = torch.ones(1, w.length, dtype=torch.bool)
+        emb = None
+        if vae.cfg.mouth_decoder_audio:
+            seg = np.zeros(w.length * spf, np.float32)
+            part = audio[w.start * spf:w.stop * spf]
+            seg[:len(part)] = part
+            emb, _ = model.audio_encoder(torch.from_numpy(seg)[None], None, w.length)
+        y = vae.decode(vae.encode(x, mask), mask, emb)[0]
+        outs.append((y.clamp(0.0, 1.0) if clamp else y).numpy())
+    return join_windows(windows, outs, face.shape[0])
+
+
+def vae_reconstruction(pipe, gts, audios) -> dict:
+    """The VAE's errors on the ground truth, window by window (``vae_round_trip``)."""
+    recs = [vae_round_trip(pipe, g, au) for g, au in zip(gts, audios)]
     return region_errors(recs, gts)
 
 

@@ -10,7 +10,8 @@ causes:
   audio, neutral emotion: the face the training data would have paired with this speech. Its
   AUCs are what imitating the corpus perfectly can score.
 - **VAE round trip**: that target encoded and decoded by the checkpoint's VAE (mean latent, the
-  pipeline's windows and crossfade, clipped to 0..1): what the latent space keeps of it.
+  pipeline's windows and crossfade, clipped to 0..1; eval_checkpoint.vae_round_trip, which gives a
+  mouth decoder that reads the audio the clip's audio): what the latent space keeps of it.
 - **model from audio**: the checkpoint at temperature 0, with and without its silence gate.
 Also the mouth FBE of each row against the performer target (as the synthetic test split's FBE).
 """
@@ -33,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from emodiffusion import fileio, metrics  # noqa: E402
 from emodiffusion import lipsync as L  # noqa: E402
+from eval_checkpoint import vae_round_trip  # noqa: E402  (benchmarks/, the script's own folder)
 
 # ARPAbet (pocketsphinx) -> the IPA characters the performer's viseme table reads
 ARPABET_IPA = {
@@ -59,27 +61,6 @@ def performer_target(clip: L.RealClip, seed: int) -> np.ndarray:
     if y.shape[0] < n:
         y = np.concatenate([y, np.repeat(y[-1:], n - y.shape[0], axis=0)])
     return y[:n]
-
-
-class VAERoundTrip:
-    """Encodes a given face (not the audio) and decodes it, window by window like the pipeline."""
-
-    name = "VAE round trip"
-
-    def __init__(self, pipe):
-        self.vae, self.settings = pipe.model.vae, pipe.settings
-
-    @torch.no_grad()
-    def face(self, target: np.ndarray) -> np.ndarray:
-        from emodiffusion.pipeline import join_windows, plan_windows
-
-        windows = plan_windows(len(target), self.settings.window_frames, self.settings.overlap_frames)
-        outs = []
-        for w in windows:
-            x = torch.from_numpy(target[w.start:w.stop].astype(np.float32))[None]
-            mask = torch.ones(1, w.length, dtype=torch.bool)
-            outs.append(self.vae.decode(self.vae.encode(x, mask), mask)[0].clamp(0.0, 1.0).numpy())
-        return join_windows(windows, outs, len(target))
 
 
 class Recording:
@@ -124,8 +105,7 @@ def main(argv=None) -> int:
     clips = L.prepare(L.real_speech_clips(args.data), AlignmentCache(args.cache, L.EXTRA_PRONUNCIATIONS))
     pipe = EmoDiffusionPipeline.from_pretrained(args.checkpoint)
     targets = [performer_target(c, i) for i, c in enumerate(clips)]
-    vae = VAERoundTrip(pipe)
-    recon = [vae.face(t) for t in targets]
+    recon = [vae_round_trip(pipe, t, c.audio, clamp=True) for t, c in zip(targets, clips)]
     mouth = list(pipe.model.vae.regions.mouth)
     rows = {"performer target (phones + audio, neutral)": L.run_benchmark(Fixed("target", targets), clips,
                                                                           conditions=["clean"]),
