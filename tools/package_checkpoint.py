@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import argparse
 import datetime
+from dataclasses import fields
 from pathlib import Path
 
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.pipeline_settings import PIPELINE_JSON, read_settings
+from emodiffusion.pipeline_settings import PIPELINE_JSON, PipelineSettings, read_settings
 
-SAMPLING_KEYS = ("steps", "sampler", "temperature", "average", "silence_gate", "silence_floor_db", "batch_windows",
-                 "guidance_scale")
+# what --settings-from takes: every setting but the model's own windows and the record of its training
+SAMPLING_KEYS = tuple(f.name for f in fields(PipelineSettings)
+                      if f.name not in ("window_frames", "overlap_frames", "trained_on"))
 
 
 def main(argv=None) -> int:
