@@ -35,6 +35,9 @@ from emodiffusion.threads import available_cores, default_threads
 from animate_speed import test_signal
 
 SECTION = "## Speed"
+# the rows issue 14's targets name (the default is the first row)
+DDIM50_ROW = "EmoDiffusion, DDIM 50"
+PAPER_ROW = "paper-size denoisers (9 layers, d = 256), mel, DDIM 50"
 
 
 def wav2vec2_large_xlsr():
@@ -78,8 +81,8 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
         ("the same without reading the emotion (read_emotion=False; animate reads it to print it)",
          lambda: pipe(audio, 16000, seed=0, read_emotion=False)),
         ("EmoDiffusion, dpmpp 5 under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
-        ("EmoDiffusion, DDIM 50", lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
-        ("paper-size denoisers (9 layers, d = 256), mel, DDIM 50", lambda: paper(audio, 16000, seed=0)),
+        (DDIM50_ROW, lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
+        (PAPER_ROW, lambda: paper(audio, 16000, seed=0)),
         ("the same with audio-only attention (audio keys/values cached), DDIM 50",
          lambda: paper_cached(audio, 16000, seed=0)),
     ]
@@ -188,7 +191,7 @@ def measure(a) -> dict:
             "load_average_start": load_start, "load_average_end": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
-            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[names[3]] / ref, med[names[4]] / ref])}
+            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[DDIM50_ROW] / ref, med[PAPER_ROW] / ref])}
 
 
 if __name__ == "__main__":
