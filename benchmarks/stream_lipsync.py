@@ -1,12 +1,18 @@
 """Streamed against offline generation on the real-speech lip-sync benchmark (issue 15's target:
 AUC within 0.01 of offline generation of the same audio).
 
-    .venv/bin/python benchmarks/stream_lipsync.py [--steps 2] [--threads 1]
+    .venv/bin/python benchmarks/stream_lipsync.py [--steps 2] [--seeds 0,1,2,3,4] [--jobs 2]
 
-Both rows: the shipped checkpoint, DDIM at ``--steps`` (the stream's default sampler and steps),
-seed 0; the stream gets the audio in 20 ms chunks with its default 200 ms look-ahead
-(``emodiffusion.stream.StreamPredictor``). Scored by emodiffusion.lipsync on clean audio, noise
-and reverb. Writes benchmarks/results/stream_lipsync.{md,json}.
+Rows: the shipped checkpoint, DDIM at ``--steps`` (the stream's default sampler and steps),
+offline and streamed (20 ms chunks, default 200 ms look-ahead, emodiffusion.stream.StreamPredictor),
+at the checkpoint's temperature for each seed, and at temperature 0 (no sampling noise: one run).
+One seed's AUC moves by up to 0.03 between seeds (the rounding contrast), so a single seed cannot
+tell a 0.01 difference: the target is judged on the mean over seeds and on the temperature-0 pair.
+``--lookaheads`` adds temperature-0 streamed rows at other look-aheads: a stream frame comes from
+near the end of its window (with 200 ms, the last 6 of 50 frames), an offline frame from anywhere
+in a window; a 1 s look-ahead takes the stream's frames from mid-window, as offline's mostly are.
+Scored by emodiffusion.lipsync on clean audio, noise and reverb; ``--jobs`` worker processes of
+one torch thread each. Writes benchmarks/results/stream_lipsync.{md,json}.
 """
 
 from __future__ import annotations
@@ -16,55 +22,158 @@ import os
 import platform
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import torch  # noqa: E402
-
 from emodiffusion import fileio  # noqa: E402
-from emodiffusion.lipsync import CONTRASTS, aligned_clips, format_markdown, run_benchmark  # noqa: E402
-from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
-from emodiffusion.stream import DEFAULT_STREAM_SAMPLER, StreamPredictor  # noqa: E402
+from emodiffusion.stream import DEFAULT_LOOKAHEAD_MS  # noqa: E402
+from emodiffusion.lipsync import CONDITION_TITLES, CONDITIONS, CONTRASTS, aligned_clips, run_benchmark  # noqa: E402
 
 CHUNK = 320  # 20 ms at 16 kHz
+KINDS = ("offline", "streamed")
+
+
+def run_one(job: tuple) -> tuple:
+    """One (kind, seed, temperature) run in a fresh worker: one torch thread."""
+    kind, seed, temperature, steps, data, limit, lookahead = job
+    import torch
+    torch.set_num_threads(1)
+    from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
+    from emodiffusion.stream import DEFAULT_STREAM_SAMPLER, StreamPredictor
+    clips = aligned_clips(data, ROOT / "benchmarks" / "results" / "real_speech_alignments")[:limit]
+    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
+    pipe.settings.sampler, pipe.settings.steps = DEFAULT_STREAM_SAMPLER, steps
+    if temperature is not None:
+        pipe.settings.temperature = temperature
+    predictor = pipe if kind == "offline" else StreamPredictor(pipe, chunk=CHUNK, steps=steps,
+                                                                         lookahead_ms=lookahead)
+    t0 = time.perf_counter()
+    result = run_benchmark(predictor, clips, seed=seed)
+    return kind, seed, temperature, result, round(time.perf_counter() - t0, 1), len(clips), lookahead
+
+
+def lag0(result: dict) -> dict:
+    return {cond: {c.name: result[cond][c.name]["lag0"] for c in CONTRASTS} for cond in result}
+
+
+def summarise(runs: list[tuple], seeds: list[int]) -> dict:
+    """Per kind: the seed mean and spread of every lag-0 AUC; the temperature-0 run; the differences."""
+    main_runs = [r for r in runs if r[6] == DEFAULT_LOOKAHEAD_MS]
+    runs = main_runs + [r for r in runs if r[6] != DEFAULT_LOOKAHEAD_MS]
+    out: dict = {"sampled": {}, "temperature_0": {}}
+    for kind in KINDS:
+        per_seed = [lag0(r) for k, s, t, r, *_ in main_runs if k == kind and t is None]
+        out["sampled"][kind] = {cond: {c.name: {"mean": float(np.mean([p[cond][c.name] for p in per_seed])),
+                                                "sd": float(np.std([p[cond][c.name] for p in per_seed], ddof=1))
+                                                if len(per_seed) > 1 else 0.0,
+                                                "seeds": [p[cond][c.name] for p in per_seed]}
+                                       for c in CONTRASTS} for cond in CONDITIONS}
+        out["temperature_0"][kind] = next(lag0(r) for k, s, t, r, *_ in main_runs if k == kind and t == 0.0)
+    out["lookaheads"] = {str(r[6]): lag0(r[3]) for r in runs if r[6] != DEFAULT_LOOKAHEAD_MS}
+    out["differences"] = {
+        "sampled_mean": {cond: {c.name: out["sampled"]["streamed"][cond][c.name]["mean"]
+                                - out["sampled"]["offline"][cond][c.name]["mean"] for c in CONTRASTS}
+                         for cond in CONDITIONS},
+        "temperature_0": {cond: {c.name: out["temperature_0"]["streamed"][cond][c.name]
+                                 - out["temperature_0"]["offline"][cond][c.name] for c in CONTRASTS}
+                          for cond in CONDITIONS},
+        "per_seed": {str(s): {cond: {c.name: lag0(st)[cond][c.name] - lag0(of)[cond][c.name] for c in CONTRASTS}
+                              for cond in CONDITIONS}
+                     for s in seeds
+                     for of in [next(r for k, ss, t, r, *_ in runs if k == "offline" and ss == s and t is None)]
+                     for st in [next(r for k, ss, t, r, *_ in runs if k == "streamed" and ss == s and t is None)]},
+    }
+    out["differences"]["lookaheads"] = {
+        la: {cond: {c.name: v[cond][c.name] - out["temperature_0"]["offline"][cond][c.name] for c in CONTRASTS}
+             for cond in CONDITIONS} for la, v in out["lookaheads"].items()}
+    out["largest"] = {key: max(abs(v) for cond in d.values() for v in cond.values())
+                      for key, d in out["differences"].items() if key not in ("per_seed", "lookaheads")}
+    out["largest"]["single_seed"] = max(abs(v) for d in out["differences"]["per_seed"].values()
+                                        for cond in d.values() for v in cond.values())
+    return out
+
+
+def markdown(summary: dict, seeds: list[int], steps: int, head: str) -> str:
+    names = [c.name for c in CONTRASTS]
+    lines = [head, "",
+             "Lag-0 AUC open vs closure+silence / open vs bilabial / rounded vs spread, under each condition.",
+             f"Sampled rows: mean over seeds {','.join(map(str, seeds))} (seed SD in brackets); "
+             "temperature-0 rows: one run (no sampling noise).", "",
+             "| generation | " + " | ".join(CONDITION_TITLES[c] for c in CONDITIONS) + " |", "|---" * (len(CONDITIONS) + 1) + "|"]
+    for kind in KINDS:
+        s = summary["sampled"][kind]
+        lines.append(f"| {kind}, DDIM {steps}, sampled | " + " | ".join(
+            " / ".join(f"{s[cond][n]['mean']:.3f} ({s[cond][n]['sd']:.3f})" for n in names) for cond in CONDITIONS) + " |")
+    for kind in KINDS:
+        t = summary["temperature_0"][kind]
+        lines.append(f"| {kind}, DDIM {steps}, temperature 0 | " + " | ".join(
+            " / ".join(f"{t[cond][n]:.3f}" for n in names) for cond in CONDITIONS) + " |")
+    for la, t in summary["lookaheads"].items():
+        lines.append(f"| streamed, DDIM {steps}, temperature 0, look-ahead {float(la):g} ms | " + " | ".join(
+            " / ".join(f"{t[cond][n]:.3f}" for n in names) for cond in CONDITIONS) + " |")
+    d = summary["differences"]
+    for key, label in (("sampled_mean", "streamed - offline, seed means"), ("temperature_0", "streamed - offline, temperature 0")):
+        lines.append(f"| {label} | " + " | ".join(
+            " / ".join(f"{d[key][cond][n]:+.3f}" for n in names) for cond in CONDITIONS) + " |")
+    for la, dd in d["lookaheads"].items():
+        lines.append(f"| streamed at {float(la):g} ms - offline, temperature 0 | " + " | ".join(
+            " / ".join(f"{dd[cond][n]:+.3f}" for n in names) for cond in CONDITIONS) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "real" / "speech")
     ap.add_argument("--steps", type=int, default=2)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds of the sampled rows")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (one torch thread each)")
+    ap.add_argument("--lookaheads", default="1000", help="comma-separated extra look-aheads (ms) of temperature-0 "
+                    "streamed rows; '' for none")
+    ap.add_argument("--clips", type=int, default=None, help="only the first N clips (a quick check)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "stream_lipsync")
     args = ap.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    clips = aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
-    pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
-    pipe.settings.sampler, pipe.settings.steps = DEFAULT_STREAM_SAMPLER, args.steps
-    predictors = {f"offline, {DEFAULT_STREAM_SAMPLER} {args.steps} steps (seed 0)": pipe,
-                  f"streamed, {DEFAULT_STREAM_SAMPLER} {args.steps} steps, 20 ms chunks (seed 0)":
-                      StreamPredictor(pipe, chunk=CHUNK, steps=args.steps)}
-    rows, seconds = [], {}
-    for name, predictor in predictors.items():
-        t0 = time.perf_counter()
-        rows.append((name, run_benchmark(predictor, clips, seed=0)))
-        seconds[name] = round(time.perf_counter() - t0, 1)
-        print(f"{name}: {seconds[name]} s", flush=True)
-    (_, off), (_, st) = rows
-    diffs = {cond: [st[cond][c.name]["lag0"] - off[cond][c.name]["lag0"] for c in CONTRASTS] for cond in off}
-    worst = max(abs(d) for v in diffs.values() for d in v)
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        ap.error(f"--seeds: expected comma-separated integers, got {args.seeds!r}")
+    if not seeds:
+        ap.error("--seeds: give at least one seed")
+    try:
+        lookaheads = [float(x) for x in args.lookaheads.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--lookaheads: expected comma-separated milliseconds, got {args.lookaheads!r}")
+    if DEFAULT_LOOKAHEAD_MS in lookaheads:
+        ap.error(f"--lookaheads: {DEFAULT_LOOKAHEAD_MS:g} ms is the default look-ahead, already in the main rows")
+    if args.jobs < 1:
+        ap.error(f"--jobs: expected at least 1, got {args.jobs}")
+    jobs = [(kind, s, None, args.steps, args.data, args.clips, DEFAULT_LOOKAHEAD_MS) for s in seeds for kind in KINDS]
+    jobs += [(kind, 0, 0.0, args.steps, args.data, args.clips, DEFAULT_LOOKAHEAD_MS) for kind in KINDS]
+    jobs += [("streamed", 0, 0.0, args.steps, args.data, args.clips, la) for la in lookaheads]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        runs = []
+        for run in pool.map(run_one, jobs):
+            runs.append(run)
+            print(f"{run[0]} seed {run[1]} temperature {run[2]} look-ahead {run[6]:g} ms: {run[4]} s", flush=True)
+    summary = summarise(runs, seeds)
     load = os.getloadavg()
-    head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.threads} torch thread(s), load average "
-            f"{load[0]:.1f} at the end; {len(clips)} real clips; command: "
-            f"`.venv/bin/python benchmarks/stream_lipsync.py --steps {args.steps} --threads {args.threads}`. "
-            f"Largest |streamed - offline| lag-0 AUC over contrasts and conditions: {worst:.3f} "
-            f"(target <= 0.01).\n\n")
-    fileio.write_text(args.out.with_suffix(".md"), head + format_markdown(rows), overwrite=True)
-    fileio.write_json(args.out.with_suffix(".json"), {"rows": dict(rows), "auc_differences": diffs,
-                                                      "largest_difference": worst, "seconds": seconds, "load": load},
-                      overwrite=True)
-    print(head + format_markdown(rows))
+    lg = summary["largest"]
+    head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} worker(s) of 1 torch thread, "
+            f"load average {load[0]:.1f} at the end, {time.perf_counter() - t0:.0f} s; {runs[0][5]} real clips; command: "
+            f"`.venv/bin/python benchmarks/stream_lipsync.py --steps {args.steps} --seeds {','.join(map(str, seeds))} "
+            f"--lookaheads '{args.lookaheads}' --jobs {args.jobs}{f' --clips {args.clips}' if args.clips else ''}`. Largest |streamed - offline| lag-0 AUC over contrasts and conditions: "
+            f"{lg['sampled_mean']:.3f} between seed means, {lg['temperature_0']:.3f} at temperature 0 "
+            f"(target <= 0.01); {lg['single_seed']:.3f} between single seeds.")
+    fileio.write_text(args.out.with_suffix(".md"), markdown(summary, seeds, args.steps, head), overwrite=True)
+    fileio.write_json(args.out.with_suffix(".json"), {"summary": summary, "seeds": seeds, "steps": args.steps,
+                                                      "seconds": {f"{r[0]} seed {r[1]} T {r[2]} look-ahead {r[6]:g}": r[4] for r in runs},
+                                                      "load": load}, overwrite=True)
+    print(markdown(summary, seeds, args.steps, head))
 
 
 if __name__ == "__main__":
