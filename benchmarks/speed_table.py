@@ -1,11 +1,12 @@
 """The speed table: 10 s of speech through the project and its references, in one run.
 
     nice -n 10 .venv/bin/python benchmarks/speed_table.py [--runs 3] [--threads N] [--seconds 10]
-        [--doc docs/results.md] [--out benchmarks/results/speed_table.json]
+        [--doc docs/results.md] [--out benchmarks/results/speed_table.json] [--also NAME=FOLDER --note TEXT]
 
 Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
 EmoDiffusion at its default settings (the shipped pipeline.json: DPM-Solver++ 5 steps, its fastest
-exact setting), the same under bf16 autocast (not exact: docs/inference.md), and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
+exact setting), each ``--also`` pipeline folder at its own settings (with and without the emotion reader),
+the same under bf16 autocast (not exact: docs/inference.md), and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
 with the mel front end at DDIM 50, as configured (joint attention) and with
 ``denoiser.audio_attention = "audio_only"`` (its audio keys/values cached per window); the in-project baselines at their default configs; and
 wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
@@ -22,6 +23,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import statistics
 import time
 from pathlib import Path
@@ -69,7 +71,7 @@ def bf16(pipe, audio):
         return pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)
 
 
-def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
+def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]] = ()) -> list[tuple[str, object]]:
     from emodiffusion.models.baselines.registry import BASELINES, build_baseline
 
     pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
@@ -80,6 +82,14 @@ def build_rows(audio: np.ndarray, checkpoint: Path) -> list[tuple[str, object]]:
         (f"EmoDiffusion, default ({s.sampler} {s.steps}; the fastest exact setting)", lambda: pipe(audio, 16000, seed=0)),
         ("the same without reading the emotion (read_emotion=False; animate reads it to print it)",
          lambda: pipe(audio, 16000, seed=0, read_emotion=False)),
+    ]
+    for name, folder in also:  # other trained pipelines, each at its own settings
+        other = EmoDiffusionPipeline.from_pretrained(folder)
+        o = other.settings
+        rows += [(f"{name} ({o.sampler} {o.steps})", lambda other=other: other(audio, 16000, seed=0)),
+                 (f"{name} ({o.sampler} {o.steps}), without reading the emotion",
+                  lambda other=other: other(audio, 16000, seed=0, read_emotion=False))]
+    rows += [
         ("EmoDiffusion, dpmpp 5 under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
         (DDIM50_ROW, lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         (PAPER_ROW, lambda: paper(audio, 16000, seed=0)),
@@ -133,7 +143,9 @@ def render(result: dict) -> str:
     ls, le = result["load_average_start"], result["load_average_end"]
     busy = max(ls[0], le[0]) > 0.5 * result.get("cores", 2)
     lines = [SECTION, "",
-             f"Made by `python benchmarks/speed_table.py --runs {result['rounds']}` on {result['date']}: "
+             f"Made by `python benchmarks/speed_table.py --runs {result['rounds']}"
+             + "".join(f" --also {shlex.quote(x)}" for x in result.get("also", []))
+             + (f" --threads {result['threads']}" if result.get("threads_given") else "") + f"` on {result['date']}: "
              f"{result['audio_seconds']:g} s of speech (benchmarks/animate_speed.py's test signal); median of "
              f"{result['rounds']} rounds after a warm-up. {result['machine']}; load average {ls[0]:.2f} at the start, "
              f"{le[0]:.2f} at the end" + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
@@ -141,6 +153,8 @@ def render(result: dict) -> str:
              "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
     lines += [f"| {k} | {r['seconds_median']:.3f} | {r['seconds_median'] / ref:.4f} (1/{ref / r['seconds_median']:.0f}) |"
               for k, r in rows.items()]
+    if result.get("note"):
+        lines += ["", result["note"]]
     lines += ["", "Targets (issue 14): " + "; ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
               + ".", ""]
     return "\n".join(lines) + "\n"
@@ -155,6 +169,9 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/speed_table.json"))
+    p.add_argument("--also", action="append", default=[], metavar="NAME=FOLDER",
+                   help="time another pipeline folder beside the shipped one (repeatable)")
+    p.add_argument("--note", default="", help="a sentence naming what the --also rows are (printed under the table)")
     p.add_argument("--from-json", type=Path, default=None, help="re-render the section from an earlier run's JSON (no timing)")
     a = p.parse_args(argv)
     if a.from_json is not None:
@@ -173,7 +190,15 @@ def measure(a) -> dict:
     torch.set_num_threads(threads)
     load_start = os.getloadavg()
     audio = test_signal(a.seconds)
-    rows = build_rows(audio, a.checkpoint)
+    also = []
+    for item in a.also:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise SystemExit(f"--also: expected NAME=FOLDER, got {item!r}")
+        if not Path(folder).is_dir():
+            raise SystemExit(f"--also {name}: {folder}: no such pipeline folder")
+        also.append((name, Path(folder)))
+    rows = build_rows(audio, a.checkpoint, also)
     times: dict[str, list[float]] = {name: [] for name, _ in rows}
     for name, fn in rows:
         fn()  # warm-up
@@ -187,11 +212,11 @@ def measure(a) -> dict:
     ref = med[ref_name]
     names = [n for n, _ in rows]
     machine = f"{cpu_name()}, {available_cores()} cores, {threads} torch thread(s); torch {torch.__version__}"
-    return {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads, "cores": available_cores(),
+    return {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads, "threads_given": a.threads is not None, "cores": available_cores(),
             "load_average_start": load_start, "load_average_end": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
-            "reference": ref_name, "targets": targets([med[names[0]] / ref, med[DDIM50_ROW] / ref, med[PAPER_ROW] / ref])}
+            "reference": ref_name, "also": a.also, "note": a.note, "targets": targets([med[names[0]] / ref, med[DDIM50_ROW] / ref, med[PAPER_ROW] / ref])}
 
 
 if __name__ == "__main__":
