@@ -97,3 +97,29 @@ def test_summary_line_names_each_stretch():
     assert tr.summary() == "angry 0.70 (intensity 0.8), then neutral 1.00 (intensity 0.2) from 3.2 s"
     with pytest.raises(ValueError, match="emotion track"):
         EmotionTrack(tr.times, p[:3], tr.intensity)
+
+
+def test_long_audio_is_tracked_in_blocks_with_the_whole_takes_values():
+    """Blocks keep memory flat for long takes: energy and tilt are per frame, so equal; the pitch
+    of each block sees a margin and the take's peak, so its frames equal the whole take's."""
+    x = voice(180.0, seconds=9.0123)
+    x[SR:SR + 400] *= 4.0   # a loud spot in the first block: the other blocks' voicing thresholds follow it
+    whole, blocked = prosody.track(x, SR), prosody.track(x, SR, block_s=2.0)
+    assert len(blocked.f0) == len(whole.f0) == int(9.0123 / prosody.HOP_S)
+    assert np.array_equal(blocked.energy, whole.energy) and np.array_equal(blocked.tilt, whole.tilt)
+    assert np.array_equal(blocked.f0, whole.f0)
+    with pytest.raises(ValueError, match="block_s"):
+        prosody.track(x, SR, block_s=0.0)
+
+
+def test_blocks_of_a_take_on_the_hop_grid_differ_by_at_most_half_a_hop():
+    """A take of a whole number of hops: Praat's frames may fall half a hop (5 ms) from the
+    block's, so pitch is read 5 ms apart there: near-equal values, voicing edges moved a frame."""
+    x = voice(180.0, seconds=9.0)
+    x[SR:SR + 400] *= 4.0
+    whole, blocked = prosody.track(x, SR), prosody.track(x, SR, block_s=2.0)
+    assert np.array_equal(blocked.energy, whole.energy)
+    assert np.mean((blocked.f0 > 0) == (whole.f0 > 0)) >= 0.95
+    both = (blocked.f0 > 0) & (whole.f0 > 0)
+    step = np.abs(12 * np.log2(blocked.f0[both] / whole.f0[both]))
+    assert np.mean(step < 0.5) >= 0.95

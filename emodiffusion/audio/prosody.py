@@ -30,6 +30,9 @@ TILT_SPLIT_HZ = 1000.0       # tilt: energy above vs below (eGeMAPS' alpha ratio
 TILT_TOP_HZ = 5000.0
 SILENCE_DB = 35.0            # frames this far below the take's loudest are pauses
 MODES = ("absolute", "normalised", "hybrid")
+TRACK_BLOCK_S = 120.0        # longer audio is tracked in blocks of this length (flat memory)
+GRID_TOLERANCE_S = 1e-6     # Praat's frame times this close to a track time count as at it
+TRACK_MARGIN_S = 2.0         # audio each block's pitch tracker sees beyond the block, either side
 
 FEATURE_NAMES = (
     "f0_level",        # median F0 of the window's voiced frames (semitones; see MODES)
@@ -67,36 +70,87 @@ def _semitones(hz: np.ndarray) -> np.ndarray:
     return 12.0 * np.log2(np.maximum(hz, 1e-6) / 100.0)
 
 
-def track(audio: np.ndarray, sample_rate: int) -> ProsodyTrack:
-    """F0, energy and tilt every 10 ms of a mono float signal."""
-    import parselmouth
+def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S) -> ProsodyTrack:
+    """F0, energy and tilt every 10 ms of a mono float signal.
 
-    audio = np.asarray(audio, dtype=np.float64)
+    Audio longer than ``block_s`` is tracked ``block_s`` at a time, so memory stays flat in its
+    length (an hour tracked whole needs several GB of frames and spectra). Energy and tilt are
+    per frame, so blocks give the same values; Praat's pitch chooses its path over the whole
+    sound it is given, so each block's pitch sees ``TRACK_MARGIN_S`` of audio either side and
+    may differ from a whole-take track in a few frames (tests/test_emotion_reader.py).
+    """
+    audio = np.asarray(audio)
     if audio.ndim != 1:
         raise ProsodyError(f"prosody needs mono audio [samples], got shape {list(audio.shape)}")
     if len(audio) < int(0.1 * sample_rate):
         raise ProsodyError(f"prosody needs at least 0.1 s of audio, got {len(audio) / sample_rate:.3f} s")
+    if not block_s > 0:
+        raise ValueError(f"block_s must be > 0, got {block_s}")
     n = int(len(audio) / (HOP_S * sample_rate))
-    times = (np.arange(n) + 0.5) * HOP_S
-    pitch = parselmouth.Sound(audio, sampling_frequency=sample_rate).to_pitch(
-        time_step=HOP_S, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
-    xs, hz = pitch.xs(), pitch.selected_array["frequency"]
-    # Praat's frames sit on their own grid; take the nearest one (0 = unvoiced stays 0).
-    near = np.clip(np.searchsorted(xs, times), 0, len(xs) - 1) if len(xs) else np.zeros(n, int)
-    f0 = hz[near].astype(np.float64) if len(xs) else np.zeros(n)
-    # 25 ms Hann frames centred on the track's times.
-    win = int(0.025 * sample_rate)
+    per_block = max(1, int(round(block_s / HOP_S)))
+    peak = None if per_block >= n else _global_peak(audio)
+    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak)
+             for a in range(0, n, per_block)] or [(np.zeros(0), np.zeros(0), np.zeros(0))]
+    f0, energy, tilt = (np.concatenate(x) for x in zip(*parts))
+    return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
+
+
+def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> tuple[float, float]:
+    """The take's mean and its largest |sample - mean|, read a chunk at a time (no float64 copy)."""
+    mean = float(np.sum(audio, dtype=np.float64)) / len(audio)
+    peak = max(float(np.max(np.abs(audio[i:i + chunk].astype(np.float64) - mean))) for i in range(0, len(audio), chunk))
+    return mean, peak
+
+
+def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: tuple[float, float] | None):
+    """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * HOP_S).
+    ``peak``: None for the whole take in one piece; else the take's (mean, peak) from _global_peak."""
+    import parselmouth
+
     hop = int(HOP_S * sample_rate)
-    padded = np.pad(audio, (win // 2, win))
-    idx = np.arange(n)[:, None] * hop + np.arange(win)[None, :] + hop // 2
-    frames = padded[idx] * np.hanning(win)[None, :]
+    times = (np.arange(a, b) + 0.5) * HOP_S
+    if peak is None:
+        lo, hi = 0, len(audio)
+        sound = np.asarray(audio, dtype=np.float64)
+    else:
+        margin = int(TRACK_MARGIN_S * sample_rate)
+        lo, hi = max(0, a * hop - margin), min(len(audio), b * hop + margin)
+        # Praat centres its frames in the sound it gets: with lo on the hop grid and the block's
+        # length equal to the take's modulo a hop, the block's frames fall on the take's times
+        hi = lo + (hi - lo - len(audio) % hop) // hop * hop + len(audio) % hop
+        sound = np.array(audio[lo:hi], dtype=np.float64)
+        # Praat's silence and voicing thresholds are relative to the largest |sample - mean| of the
+        # sound it is given: one sample at the take's peak, at the block's outer end (in the
+        # margin, out of reach of the block's own frames), makes the block's peak the take's.
+        end = 0 if lo > 0 else len(sound) - 1
+        sound[end] = float(np.mean(sound)) + peak[1]
+    pitch = parselmouth.Sound(sound, sampling_frequency=sample_rate).to_pitch(
+        time_step=HOP_S, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
+    xs, hz = pitch.xs() + lo / sample_rate, pitch.selected_array["frequency"]
+    # Praat's frames sit on their own grid; take the first at or after each time (0 = unvoiced
+    # stays 0). Where the grids coincide, "at" must not hang on the last bit of xs, which a
+    # block's offset changes: times within 1 us of a frame take that frame.
+    near = (np.clip(np.searchsorted(xs, times - GRID_TOLERANCE_S), 0, len(xs) - 1) if len(xs)
+            else np.zeros(b - a, int))
+    f0 = hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
+    # 25 ms Hann frames centred on the track's times: frame k reads samples from
+    # k * hop + hop // 2 - win // 2, zeros outside the audio.
+    win = int(0.025 * sample_rate)
+    first = a * hop + hop // 2 - win // 2
+    last = (b - 1) * hop + hop // 2 - win // 2 + win
+    seg = np.zeros(last - first, dtype=np.float64)
+    s0, s1 = max(0, first), min(len(audio), last)
+    if s1 > s0:
+        seg[s0 - first:s1 - first] = audio[s0:s1]
+    idx = np.arange(b - a)[:, None] * hop + np.arange(win)[None, :]
+    frames = seg[idx] * np.hanning(win)[None, :]
     power = np.abs(np.fft.rfft(frames, n=512, axis=1)) ** 2
     freqs = np.fft.rfftfreq(512, 1.0 / sample_rate)
     low = power[:, (freqs > 50) & (freqs < TILT_SPLIT_HZ)].sum(1)
     high = power[:, (freqs >= TILT_SPLIT_HZ) & (freqs < min(TILT_TOP_HZ, sample_rate / 2))].sum(1)
     energy = 10.0 * np.log10(power.sum(1) / win + 1e-12)
     tilt = 10.0 * np.log10((high + 1e-12) / (low + 1e-12))
-    return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
+    return f0, energy, tilt
 
 
 @dataclass(frozen=True)
