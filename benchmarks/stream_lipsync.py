@@ -95,6 +95,11 @@ def summarise(runs: list[tuple], seeds: list[int]) -> dict:
                       for key, d in out["differences"].items() if key not in ("per_seed", "lookaheads")}
     out["largest"]["single_seed"] = max(abs(v) for d in out["differences"]["per_seed"].values()
                                         for cond in d.values() for v in cond.values())
+    # the quality target: how far the stream falls below offline (a gain is not a loss of quality)
+    out["shortfall"] = {key: max(0.0, max(-v for cond in out["differences"][key].values() for v in cond.values()))
+                        for key in ("sampled_mean", "temperature_0")}
+    out["gain"] = {key: max(0.0, max(v for cond in out["differences"][key].values() for v in cond.values()))
+                   for key in ("sampled_mean", "temperature_0")}
     return out
 
 
@@ -166,11 +171,17 @@ def main(argv=None) -> None:
     head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} worker(s) of 1 torch thread, "
             f"load average {load[0]:.1f} at the end, {time.perf_counter() - t0:.0f} s; {runs[0][5]} real clips; command: "
             f"`.venv/bin/python benchmarks/stream_lipsync.py --steps {args.steps} --seeds {','.join(map(str, seeds))} "
-            f"--lookaheads '{args.lookaheads}' --jobs {args.jobs}{f' --clips {args.clips}' if args.clips else ''}`. Largest |streamed - offline| lag-0 AUC over contrasts and conditions: "
-            f"{lg['sampled_mean']:.3f} between seed means, {lg['temperature_0']:.3f} at temperature 0 "
-            f"(target <= 0.01); {lg['single_seed']:.3f} between single seeds.")
+            f"--lookaheads '{args.lookaheads}' --jobs {args.jobs}{f' --clips {args.clips}' if args.clips else ''}`. "
+            f"Over contrasts and conditions (lag-0 AUC), the stream falls below offline by at most "
+            f"{summary['shortfall']['sampled_mean']:.3f} between seed means and "
+            f"{summary['shortfall']['temperature_0']:.3f} at temperature 0 (target: within 0.01), and lies above it "
+            f"by at most {summary['gain']['sampled_mean']:.3f} and {summary['gain']['temperature_0']:.3f}; "
+            f"largest |difference| {lg['sampled_mean']:.3f} and {lg['temperature_0']:.3f}, "
+            f"{lg['single_seed']:.3f} between single seeds.")
     fileio.write_text(args.out.with_suffix(".md"), markdown(summary, seeds, args.steps, head), overwrite=True)
     fileio.write_json(args.out.with_suffix(".json"), {"summary": summary, "seeds": seeds, "steps": args.steps,
+                                                      "clips": runs[0][5], "jobs": args.jobs,
+                                                      "wall_seconds": round(time.perf_counter() - t0, 1),
                                                       "seconds": {f"{r[0]} seed {r[1]} T {r[2]} look-ahead {r[6]:g}": r[4] for r in runs},
                                                       "load": load}, overwrite=True)
     print(markdown(summary, seeds, args.steps, head))
