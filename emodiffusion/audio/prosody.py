@@ -75,9 +75,11 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
 
     Audio longer than ``block_s`` is tracked ``block_s`` at a time, so memory stays flat in its
     length (an hour tracked whole needs several GB of frames and spectra). Energy and tilt are
-    per frame, so blocks give the same values; Praat's pitch chooses its path over the whole
-    sound it is given, so each block's pitch sees ``TRACK_MARGIN_S`` of audio either side and
-    may differ from a whole-take track in a few frames (tests/test_emotion_reader.py).
+    per frame, so blocks give the same values. Praat's pitch depends on the sound it is given
+    (its path, its frame grid, its thresholds relative to the sound's peak), so each block's
+    pitch sees ``TRACK_MARGIN_S`` of audio either side, the take's peak and the take's grid
+    (``_track_frames``): the track equals the whole take's, except that a take of a whole number
+    of hops may have its pitch read half a hop apart (tests/test_emotion_reader.py).
     """
     audio = np.asarray(audio)
     if audio.ndim != 1:
@@ -89,22 +91,20 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
     n = int(len(audio) / (HOP_S * sample_rate))
     per_block = max(1, int(round(block_s / HOP_S)))
     peak = None if per_block >= n else _global_peak(audio)
-    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak)
-             for a in range(0, n, per_block)] or [(np.zeros(0), np.zeros(0), np.zeros(0))]
+    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak) for a in range(0, n, per_block)]
     f0, energy, tilt = (np.concatenate(x) for x in zip(*parts))
     return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
 
 
-def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> tuple[float, float]:
-    """The take's mean and its largest |sample - mean|, read a chunk at a time (no float64 copy)."""
+def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> float:
+    """The take's largest |sample - mean| (Praat's peak), read a chunk at a time (no float64 copy)."""
     mean = float(np.sum(audio, dtype=np.float64)) / len(audio)
-    peak = max(float(np.max(np.abs(audio[i:i + chunk].astype(np.float64) - mean))) for i in range(0, len(audio), chunk))
-    return mean, peak
+    return max(float(np.max(np.abs(audio[i:i + chunk].astype(np.float64) - mean))) for i in range(0, len(audio), chunk))
 
 
-def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: tuple[float, float] | None):
+def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: float | None):
     """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * HOP_S).
-    ``peak``: None for the whole take in one piece; else the take's (mean, peak) from _global_peak."""
+    ``peak``: None for the whole take in one piece; else the take's peak from _global_peak."""
     import parselmouth
 
     hop = int(HOP_S * sample_rate)
@@ -123,7 +123,7 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
         # sound it is given: one sample at the take's peak, at the block's outer end (in the
         # margin, out of reach of the block's own frames), makes the block's peak the take's.
         end = 0 if lo > 0 else len(sound) - 1
-        sound[end] = float(np.mean(sound)) + peak[1]
+        sound[end] = float(np.mean(sound)) + peak
     pitch = parselmouth.Sound(sound, sampling_frequency=sample_rate).to_pitch(
         time_step=HOP_S, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
     xs, hz = pitch.xs() + lo / sample_rate, pitch.selected_array["frequency"]
