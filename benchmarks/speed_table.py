@@ -35,6 +35,7 @@ from emodiffusion import fileio
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline, PipelineSettings
 from emodiffusion.threads import available_cores, default_threads
 from animate_speed import test_signal
+from mouth_designs import parse_named
 
 SECTION = "## Speed"
 # the rows issue 14's targets name (the default is the first row)
@@ -145,6 +146,7 @@ def render(result: dict) -> str:
     lines = [SECTION, "",
              f"Made by `python benchmarks/speed_table.py --runs {result['rounds']}"
              + "".join(f" --also {shlex.quote(x)}" for x in result.get("also", []))
+             + (f" --note {shlex.quote(result['note'])}" if result.get("note") else "")
              + (f" --threads {result['threads']}" if result.get("threads_given") else "") + f"` on {result['date']}: "
              f"{result['audio_seconds']:g} s of speech (benchmarks/animate_speed.py's test signal); median of "
              f"{result['rounds']} rounds after a warm-up. {result['machine']}; load average {ls[0]:.2f} at the start, "
@@ -190,14 +192,10 @@ def measure(a) -> dict:
     torch.set_num_threads(threads)
     load_start = os.getloadavg()
     audio = test_signal(a.seconds)
-    also = []
-    for item in a.also:
-        name, sep, folder = item.partition("=")
-        if not sep or not name or not folder:
-            raise SystemExit(f"--also: expected NAME=FOLDER, got {item!r}")
-        if not Path(folder).is_dir():
+    also = [(name, Path(folder)) for name, folder in parse_named(a.also, "--also").items()]
+    for name, folder in also:
+        if not folder.is_dir():
             raise SystemExit(f"--also {name}: {folder}: no such pipeline folder")
-        also.append((name, Path(folder)))
     rows = build_rows(audio, a.checkpoint, also)
     times: dict[str, list[float]] = {name: [] for name, _ in rows}
     for name, fn in rows:
