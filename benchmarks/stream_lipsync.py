@@ -24,6 +24,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,8 +39,18 @@ CHUNK = 320  # 20 ms at 16 kHz
 KINDS = ("offline", "streamed")
 
 
-def run_one(job: tuple) -> tuple:
-    """One (kind, seed, temperature) run in a fresh worker: one torch thread."""
+class Run(NamedTuple):
+    kind: str                  # KINDS
+    seed: int
+    temperature: float | None  # None: the checkpoint's
+    lookahead: float           # ms (the stream's; offline runs carry the default)
+    result: dict               # lipsync.run_benchmark's
+    seconds: float
+    clips: int
+
+
+def run_one(job: tuple) -> Run:
+    """One (kind, seed, temperature, look-ahead) run in a fresh worker: one torch thread."""
     kind, seed, temperature, steps, data, limit, lookahead = job
     import torch
     torch.set_num_threads(1)
@@ -54,27 +65,29 @@ def run_one(job: tuple) -> tuple:
                                                                          lookahead_ms=lookahead)
     t0 = time.perf_counter()
     result = run_benchmark(predictor, clips, seed=seed)
-    return kind, seed, temperature, result, round(time.perf_counter() - t0, 1), len(clips), lookahead
+    return Run(kind, seed, temperature, lookahead, result, round(time.perf_counter() - t0, 1), len(clips))
 
 
 def lag0(result: dict) -> dict:
     return {cond: {c.name: result[cond][c.name]["lag0"] for c in CONTRASTS} for cond in result}
 
 
-def summarise(runs: list[tuple], seeds: list[int]) -> dict:
+def summarise(runs: list[Run], seeds: list[int]) -> dict:
     """Per kind: the seed mean and spread of every lag-0 AUC; the temperature-0 run; the differences."""
-    main_runs = [r for r in runs if r[6] == DEFAULT_LOOKAHEAD_MS]
-    runs = main_runs + [r for r in runs if r[6] != DEFAULT_LOOKAHEAD_MS]
+    main_runs = [r for r in runs if r.lookahead == DEFAULT_LOOKAHEAD_MS]
+
+    def find(kind, seed, temperature):
+        return next(lag0(r.result) for r in main_runs if (r.kind, r.seed, r.temperature) == (kind, seed, temperature))
     out: dict = {"sampled": {}, "temperature_0": {}}
     for kind in KINDS:
-        per_seed = [lag0(r) for k, s, t, r, *_ in main_runs if k == kind and t is None]
+        per_seed = [find(kind, s, None) for s in seeds]
         out["sampled"][kind] = {cond: {c.name: {"mean": float(np.mean([p[cond][c.name] for p in per_seed])),
                                                 "sd": float(np.std([p[cond][c.name] for p in per_seed], ddof=1))
                                                 if len(per_seed) > 1 else 0.0,
                                                 "seeds": [p[cond][c.name] for p in per_seed]}
                                        for c in CONTRASTS} for cond in CONDITIONS}
-        out["temperature_0"][kind] = next(lag0(r) for k, s, t, r, *_ in main_runs if k == kind and t == 0.0)
-    out["lookaheads"] = {str(r[6]): lag0(r[3]) for r in runs if r[6] != DEFAULT_LOOKAHEAD_MS}
+        out["temperature_0"][kind] = find(kind, 0, 0.0)
+    out["lookaheads"] = {str(r.lookahead): lag0(r.result) for r in runs if r.lookahead != DEFAULT_LOOKAHEAD_MS}
     out["differences"] = {
         "sampled_mean": {cond: {c.name: out["sampled"]["streamed"][cond][c.name]["mean"]
                                 - out["sampled"]["offline"][cond][c.name]["mean"] for c in CONTRASTS}
@@ -82,11 +95,8 @@ def summarise(runs: list[tuple], seeds: list[int]) -> dict:
         "temperature_0": {cond: {c.name: out["temperature_0"]["streamed"][cond][c.name]
                                  - out["temperature_0"]["offline"][cond][c.name] for c in CONTRASTS}
                           for cond in CONDITIONS},
-        "per_seed": {str(s): {cond: {c.name: lag0(st)[cond][c.name] - lag0(of)[cond][c.name] for c in CONTRASTS}
-                              for cond in CONDITIONS}
-                     for s in seeds
-                     for of in [next(r for k, ss, t, r, *_ in runs if k == "offline" and ss == s and t is None)]
-                     for st in [next(r for k, ss, t, r, *_ in runs if k == "streamed" and ss == s and t is None)]},
+        "per_seed": {str(s): {cond: {c.name: find("streamed", s, None)[cond][c.name] - find("offline", s, None)[cond][c.name]
+                                     for c in CONTRASTS} for cond in CONDITIONS} for s in seeds},
     }
     out["differences"]["lookaheads"] = {
         la: {cond: {c.name: v[cond][c.name] - out["temperature_0"]["offline"][cond][c.name] for c in CONTRASTS}
@@ -105,29 +115,24 @@ def summarise(runs: list[tuple], seeds: list[int]) -> dict:
 
 def markdown(summary: dict, seeds: list[int], steps: int, head: str) -> str:
     names = [c.name for c in CONTRASTS]
+
+    def row(label: str, values: dict, cell) -> str:  # values[condition][contrast] -> one table row
+        return f"| {label} | " + " | ".join(" / ".join(cell(values[cond][n]) for n in names) for cond in CONDITIONS) + " |"
+    auc, diff = "{:.3f}".format, "{:+.3f}".format
     lines = [head, "",
              "Lag-0 AUC open vs closure+silence / open vs bilabial / rounded vs spread, under each condition.",
              f"Sampled rows: mean over seeds {','.join(map(str, seeds))} (seed SD in brackets); "
              "temperature-0 rows: one run (no sampling noise).", "",
              "| generation | " + " | ".join(CONDITION_TITLES[c] for c in CONDITIONS) + " |", "|---" * (len(CONDITIONS) + 1) + "|"]
-    for kind in KINDS:
-        s = summary["sampled"][kind]
-        lines.append(f"| {kind}, DDIM {steps}, sampled | " + " | ".join(
-            " / ".join(f"{s[cond][n]['mean']:.3f} ({s[cond][n]['sd']:.3f})" for n in names) for cond in CONDITIONS) + " |")
-    for kind in KINDS:
-        t = summary["temperature_0"][kind]
-        lines.append(f"| {kind}, DDIM {steps}, temperature 0 | " + " | ".join(
-            " / ".join(f"{t[cond][n]:.3f}" for n in names) for cond in CONDITIONS) + " |")
-    for la, t in summary["lookaheads"].items():
-        lines.append(f"| streamed, DDIM {steps}, temperature 0, look-ahead {float(la):g} ms | " + " | ".join(
-            " / ".join(f"{t[cond][n]:.3f}" for n in names) for cond in CONDITIONS) + " |")
+    lines += [row(f"{kind}, DDIM {steps}, sampled", summary["sampled"][kind], lambda v: f"{v['mean']:.3f} ({v['sd']:.3f})")
+              for kind in KINDS]
+    lines += [row(f"{kind}, DDIM {steps}, temperature 0", summary["temperature_0"][kind], auc) for kind in KINDS]
+    lines += [row(f"streamed, DDIM {steps}, temperature 0, look-ahead {float(la):g} ms", t, auc)
+              for la, t in summary["lookaheads"].items()]
     d = summary["differences"]
-    for key, label in (("sampled_mean", "streamed - offline, seed means"), ("temperature_0", "streamed - offline, temperature 0")):
-        lines.append(f"| {label} | " + " | ".join(
-            " / ".join(f"{d[key][cond][n]:+.3f}" for n in names) for cond in CONDITIONS) + " |")
-    for la, dd in d["lookaheads"].items():
-        lines.append(f"| streamed at {float(la):g} ms - offline, temperature 0 | " + " | ".join(
-            " / ".join(f"{dd[cond][n]:+.3f}" for n in names) for cond in CONDITIONS) + " |")
+    lines += [row("streamed - offline, seed means", d["sampled_mean"], diff),
+              row("streamed - offline, temperature 0", d["temperature_0"], diff)]
+    lines += [row(f"streamed at {float(la):g} ms - offline, temperature 0", dd, diff) for la, dd in d["lookaheads"].items()]
     return "\n".join(lines) + "\n"
 
 
@@ -164,12 +169,13 @@ def main(argv=None) -> None:
         runs = []
         for run in pool.map(run_one, jobs):
             runs.append(run)
-            print(f"{run[0]} seed {run[1]} temperature {run[2]} look-ahead {run[6]:g} ms: {run[4]} s", flush=True)
+            print(f"{run.kind} seed {run.seed} temperature {run.temperature} look-ahead {run.lookahead:g} ms: "
+                  f"{run.seconds} s", flush=True)
     summary = summarise(runs, seeds)
     load = os.getloadavg()
     lg = summary["largest"]
     head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} worker(s) of 1 torch thread, "
-            f"load average {load[0]:.1f} at the end, {time.perf_counter() - t0:.0f} s; {runs[0][5]} real clips; command: "
+            f"load average {load[0]:.1f} at the end, {time.perf_counter() - t0:.0f} s; {runs[0].clips} real clips; command: "
             f"`.venv/bin/python benchmarks/stream_lipsync.py --steps {args.steps} --seeds {','.join(map(str, seeds))} "
             f"--lookaheads '{args.lookaheads}' --jobs {args.jobs}{f' --clips {args.clips}' if args.clips else ''}`. "
             f"Over contrasts and conditions (lag-0 AUC), the stream falls below offline by at most "
@@ -180,9 +186,10 @@ def main(argv=None) -> None:
             f"{lg['single_seed']:.3f} between single seeds.")
     fileio.write_text(args.out.with_suffix(".md"), markdown(summary, seeds, args.steps, head), overwrite=True)
     fileio.write_json(args.out.with_suffix(".json"), {"summary": summary, "seeds": seeds, "steps": args.steps,
-                                                      "clips": runs[0][5], "jobs": args.jobs,
+                                                      "clips": runs[0].clips, "jobs": args.jobs,
                                                       "wall_seconds": round(time.perf_counter() - t0, 1),
-                                                      "seconds": {f"{r[0]} seed {r[1]} T {r[2]} look-ahead {r[6]:g}": r[4] for r in runs},
+                                                      "seconds": {f"{r.kind} seed {r.seed} T {r.temperature} look-ahead {r.lookahead:g}": r.seconds
+                                                                  for r in runs},
                                                       "load": load}, overwrite=True)
     print(markdown(summary, seeds, args.steps, head))
 
