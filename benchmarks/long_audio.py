@@ -1,14 +1,16 @@
 """Long audio: peak resident memory and time against audio length (flat memory, linear time).
 
-    nice -n 10 .venv/bin/python benchmarks/long_audio.py [--durations 10 600] [--steps 5 --sampler dpmpp]
+    nice -n 10 .venv/bin/python benchmarks/long_audio.py [--durations 10 600] [--steps 2 --sampler ddim]
         [--threads 1] [--out benchmarks/results/long_audio.json]
     # one hour (the issue's target: peak RSS < 1.5 GB, time within 1.2x of 360 x the 10-s time):
     nice -n 10 .venv/bin/python benchmarks/long_audio.py --durations 10 3600
 
 Each duration runs in a fresh child process that animates a WAV file (animate_speed's test
 signal, looped to that length) through EmoDiffusionPipeline with ``max_duration`` raised, and
-reports its own peak RSS (resource.getrusage) and the pipeline's time. Time per audio second
-relative to the shortest duration shows whether time is linear.
+reports its own peak RSS (resource.getrusage) and the pipeline's time, after one warm-up call on
+the file's first 2 s (a cold first call pays one-off costs that would make the short reference
+slow and every long file look better than linear). Time per audio second relative to the shortest
+duration shows whether time is linear. Sampler and steps: the checkpoint's unless given.
 """
 
 from __future__ import annotations
@@ -25,12 +27,15 @@ from pathlib import Path
 CHILD = r"""
 import json, resource, sys, time, torch
 from emodiffusion.pipeline import EmoDiffusionPipeline
+import soundfile as sf
 path, checkpoint, steps, sampler, threads, seconds = sys.argv[1:7]
 torch.set_num_threads(int(threads))
 pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
+kw = {"steps": int(steps) if steps else None, "sampler": sampler or None}
+pipe(sf.read(path, frames=32000, dtype="float32")[0], 16000, seed=0, **kw)  # warm-up
 rss_loaded = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t0 = time.perf_counter()
-anim = pipe(path, steps=int(steps), sampler=sampler, seed=0, max_duration=float(seconds) + 1, progress=False)
+anim = pipe(path, seed=0, max_duration=float(seconds) + 1, progress=False, **kw)
 took = time.perf_counter() - t0
 print(json.dumps({"seconds": took, "frames": int(anim.values.shape[0]),
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -61,8 +66,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--durations", type=float, nargs="+", default=[10.0, 600.0])
     p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
-    p.add_argument("--steps", type=int, default=5)
-    p.add_argument("--sampler", default="dpmpp")
+    p.add_argument("--steps", type=int, default=None, help="default: the checkpoint's")
+    p.add_argument("--sampler", default=None, help="default: the checkpoint's")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/long_audio.json"))
     a = p.parse_args(argv)
@@ -73,7 +78,7 @@ def main(argv=None) -> int:
             wav = Path(tmp) / f"speech_{seconds:g}s.wav"
             write_signal(wav, seconds)
             load = os.getloadavg()[0]
-            out = subprocess.run([sys.executable, "-c", CHILD, str(wav), str(a.checkpoint), str(a.steps), a.sampler,
+            out = subprocess.run([sys.executable, "-c", CHILD, str(wav), str(a.checkpoint), str(a.steps or ""), a.sampler or "",
                                   str(a.threads), str(seconds)], capture_output=True, text=True, env=env)
             if out.returncode:
                 raise SystemExit(f"the child for {seconds:g} s failed:\n{out.stderr[-2000:]}")
@@ -85,7 +90,8 @@ def main(argv=None) -> int:
     for r in rows:
         r["time_vs_linear"] = (r["seconds"] / r["audio_seconds"]) / (base["seconds"] / base["audio_seconds"])
         r["rss_growth_mb"] = r["peak_rss_mb"] - base["peak_rss_mb"]
-    result = {"steps": a.steps, "sampler": a.sampler, "threads": a.threads, "checkpoint": str(a.checkpoint),
+    own = json.loads((a.checkpoint / "pipeline.json").read_text())
+    result = {"steps": a.steps or own["steps"], "sampler": a.sampler or own["sampler"], "threads": a.threads, "checkpoint": str(a.checkpoint),
               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "rows": rows,
               "note": "time_vs_linear = time per audio second / that of the shortest duration (1 = linear)"}
     fileio.write_json(a.out, result, overwrite=True)

@@ -123,3 +123,14 @@ def test_blocks_of_a_take_on_the_hop_grid_differ_by_at_most_half_a_hop():
     both = (blocked.f0 > 0) & (whole.f0 > 0)
     step = np.abs(12 * np.log2(blocked.f0[both] / whole.f0[both]))
     assert np.mean(step < 0.5) >= 0.95
+
+
+def test_spectra_taken_in_chunks_equal_the_spectra_of_the_whole_take(monkeypatch):
+    """Energy and tilt are computed SPECTRUM_CHUNK frames at a time (fast on long takes); a frame's
+    values must not depend on where a chunk starts, nor may a frame be lost at a chunk's edge."""
+    x = voice(150.0, seconds=3.4567, seed=3)
+    whole = prosody.track(x, SR)
+    monkeypatch.setattr(prosody, "SPECTRUM_CHUNK", 7)
+    chunked = prosody.track(x, SR)
+    assert len(chunked.energy) == len(whole.energy) == len(whole.f0)
+    assert np.array_equal(chunked.energy, whole.energy) and np.array_equal(chunked.tilt, whole.tilt)

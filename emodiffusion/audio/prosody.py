@@ -33,6 +33,7 @@ MODES = ("absolute", "normalised", "hybrid")
 TRACK_BLOCK_S = 120.0        # longer audio is tracked in blocks of this length (flat memory)
 GRID_TOLERANCE_S = 1e-6     # Praat's frame times this close to a track time count as at it
 TRACK_MARGIN_S = 2.0         # audio each block's pitch tracker sees beyond the block, either side
+SPECTRUM_CHUNK = 1000        # track frames whose spectra are taken at once (10 s)
 
 FEATURE_NAMES = (
     "f0_level",        # median F0 of the window's voiced frames (semitones; see MODES)
@@ -133,6 +134,16 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
     near = (np.clip(np.searchsorted(xs, times - GRID_TOLERANCE_S), 0, len(xs) - 1) if len(xs)
             else np.zeros(b - a, int))
     f0 = hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
+    energy, tilt = zip(*(_spectral_frames(audio, sample_rate, c, min(b, c + SPECTRUM_CHUNK))
+                         for c in range(a, b, SPECTRUM_CHUNK)))
+    return f0, np.concatenate(energy), np.concatenate(tilt)
+
+
+def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
+    """Energy and tilt of track frames [a, b): per frame, so any split gives the same values; kept
+    to SPECTRUM_CHUNK frames at a time, whose arrays stay in cache (a minute in one piece ran 8 x
+    slower per frame than 10 s)."""
+    hop = int(HOP_S * sample_rate)
     # 25 ms Hann frames centred on the track's times: frame k reads samples from
     # k * hop + hop // 2 - win // 2, zeros outside the audio.
     win = int(0.025 * sample_rate)
@@ -150,7 +161,7 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
     high = power[:, (freqs >= TILT_SPLIT_HZ) & (freqs < min(TILT_TOP_HZ, sample_rate / 2))].sum(1)
     energy = 10.0 * np.log10(power.sum(1) / win + 1e-12)
     tilt = 10.0 * np.log10((high + 1e-12) / (low + 1e-12))
-    return f0, energy, tilt
+    return energy, tilt
 
 
 @dataclass(frozen=True)
