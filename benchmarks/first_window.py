@@ -1,12 +1,17 @@
 """Does the first generation window differ in kind from the others? (issue 13, the first-window problem)
 
     .venv/bin/python benchmarks/first_window.py [--checkpoint DIR] [--emotions sad,auto] [--guidance 1,2,3]
-        [--seeds 4] [--clips LJ001-0003,jfk] [--shift]
+        [--seeds 4] [--clips LJ001-0003,jfk] [--shift] [--settings ddim:2,dpmpp:5]
 
 For long real clips (../shared/data/real/speech: LJ001-0003, jfk.flac), each --emotion and
 classifier-free guidance scale and seed: the upper-face mean of each window as the pipeline cut
 it, whether the first window's mean lies within the later windows' min-max, and whether the first
 window looks surprised (browOuterUp mean above 0.2, the later windows' mean being about 0.02).
+A window no different from the others still falls outside their min-max by chance: among n
+exchangeable windows, the first lies inside the other n - 1's range with probability (n - 2) / n
+(the "ordinary window" column). So the table also asks it of the mean over seeds (the expected
+animation), where the blinks and gaze of one sample average out. ``--settings`` lists sampler
+settings (SAMPLER:STEPS; default: the pipeline's own).
 ``--shift`` also runs each clip with 2 s of its own later speech put in front, to tell a cause in
 the window's position (padding, the start) from one in the audio it holds.
 """
@@ -35,9 +40,10 @@ UPPER = list(DEFAULT_REGIONS.upper)
 BROW_OUTER = [MODEL_51.index("browOuterUpLeft"), MODEL_51.index("browOuterUpRight")]
 
 
-def window_means(pipe, audio, emotion, guidance, seed):
+def window_means(pipe, audio, emotion, guidance, seed, setting=None):
+    kw = {} if setting is None else {"sampler": setting[0], "steps": setting[1]}
     v = pipe(audio, SAMPLE_RATE, emotion=None if emotion == "none" else emotion, seed=seed,
-             guidance_scale=guidance).values
+             guidance_scale=guidance, **kw).values
     wins = plan_windows(len(v), pipe.settings.window_frames, pipe.settings.overlap_frames)
     upper = [float(v[w.start:w.stop][:, UPPER].mean()) for w in wins]
     brow = [float(v[w.start:w.stop][:, BROW_OUTER].mean()) for w in wins]
@@ -52,12 +58,24 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--clips", default="LJ001-0003,jfk")
     ap.add_argument("--shift", action="store_true")
+    ap.add_argument("--settings", default=None, help="SAMPLER:STEPS, comma-separated (default: the pipeline's)")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
-    print("| clip | --emotion | guidance | first window within later min-max (of seeds) | first window surprised (of seeds) "
+    settings = [None]
+    if a.settings:
+        from sampler_quality import SAMPLERS
+
+        settings = []
+        for item in a.settings.split(","):
+            sampler, _, steps = item.partition(":")
+            if sampler not in SAMPLERS or not steps.isdigit() or int(steps) < 1:
+                ap.error(f"--settings: {item!r}: expected SAMPLER:STEPS, SAMPLER one of {', '.join(SAMPLERS)}")
+            settings.append((sampler, int(steps)))
+    print("| clip | sampler | --emotion | guidance | first window within later min-max (of seeds) | an ordinary window "
+          "(expected) | mean over seeds: first / later min-max | first window surprised (of seeds) "
           "| browOuterUp first / later windows (mean over seeds) |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for clip in a.clips.split(","):
         audio = load_audio(CLIPS[clip], SAMPLE_RATE)
         variants = [(clip, audio)]
@@ -65,18 +83,25 @@ def main(argv=None) -> int:
             variants.append((clip + " with 2 s of its own speech in front",
                              np.concatenate([audio[2 * SAMPLE_RATE:4 * SAMPLE_RATE], audio])))
         for name, x in variants:
-            for emotion in a.emotions.split(","):
-                for g in (float(s) for s in a.guidance.split(",")):
-                    within = surprised = 0
-                    firsts, laters = [], []
-                    for seed in range(a.seeds):
-                        upper, brow = window_means(pipe, x, emotion, g, seed)
-                        within += int(min(upper[1:]) <= upper[0] <= max(upper[1:]))
-                        surprised += int(brow[0] > 0.2)
-                        firsts.append(brow[0])
-                        laters.append(float(np.mean(brow[1:])))
-                    print(f"| {name} | {emotion} | {g:g} | {within}/{a.seeds} | {surprised}/{a.seeds} "
-                          f"| {np.mean(firsts):.3f} / {np.mean(laters):.3f} |", flush=True)
+            for setting in settings:
+                label = "%s %d" % (pipe.settings.sampler, pipe.settings.steps) if setting is None else "%s %d" % setting
+                for emotion in a.emotions.split(","):
+                    for g in (float(s) for s in a.guidance.split(",")):
+                        within = surprised = 0
+                        firsts, laters, uppers = [], [], []
+                        for seed in range(a.seeds):
+                            upper, brow = window_means(pipe, x, emotion, g, seed, setting)
+                            within += int(min(upper[1:]) <= upper[0] <= max(upper[1:]))
+                            surprised += int(brow[0] > 0.2)
+                            firsts.append(brow[0])
+                            laters.append(float(np.mean(brow[1:])))
+                            uppers.append(upper)
+                        n = len(uppers[0])
+                        m = np.mean(uppers, axis=0)
+                        inside = "yes" if m[1:].min() <= m[0] <= m[1:].max() else "**no**"
+                        print(f"| {name} | {label} | {emotion} | {g:g} | {within}/{a.seeds} | {a.seeds * (n - 2) / n:.1f}/{a.seeds} "
+                              f"| {inside}: {m[0]:.4f} / {m[1:].min():.4f}..{m[1:].max():.4f} | {surprised}/{a.seeds} "
+                              f"| {np.mean(firsts):.3f} / {np.mean(laters):.3f} |", flush=True)
     return 0
 
 

@@ -1,14 +1,18 @@
-"""Quality against sampling steps and time: DDIM 50 / 20 / 10 / 5 and DPM-Solver++(2M) 20 / 10 / 5.
+"""Quality against sampling steps and time: DDIM 50 down to 1 step and DPM-Solver++(2M) 20 down to 2.
 
     nice -n 10 .venv/bin/python benchmarks/sampler_quality.py --corpus ../synth2000 [--limit 60] [--seeds 3]
-        [--threads 1] [--out benchmarks/results/sampler_quality]
+        [--threads 1] [--settings ddim:50,dpmpp:5,...] [--out benchmarks/results/sampler_quality]
 
 For each setting: the pipeline's errors from audio alone on the test split (eval_checkpoint's
 region_errors: mouth FBE, upper FBE, EBE, FDD; mean and 95 % interval over seeds) and the time
 per 10 s of audio (median of ``--runs`` on animate_speed's test signal, the ratio to DDIM 50
 measured in the same process, load average recorded). A setting "holds quality" when its mouth
-FBE, upper FBE and EBE lie inside DDIM 50's 95 % seed interval (or below it); the default is the
-fastest setting that holds.
+FBE, upper FBE, EBE and FDD lie inside DDIM 50's 95 % seed interval (or below it) and its seed spread
+(how far two seeds' animations lie apart, ``seed_spread``) keeps at least ``SPREAD_KEPT`` of DDIM
+50's: a sampler that lands every seed on one mean face scores well on FBE and has stopped being a
+generative model; FDD catches one that smooths the upper face's motion away. The default is the
+setting that holds with the fewest steps (every step costs one denoiser call per region, whatever
+the sampler; at equal steps the one listed first: measured times that close differ by noise).
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import shlex
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -30,13 +36,39 @@ from emodiffusion.pipeline import EmoDiffusionPipeline
 from animate_speed import test_signal
 from eval_checkpoint import region_errors
 
-SETTINGS = [("ddim", 50), ("ddim", 20), ("ddim", 10), ("ddim", 5), ("dpmpp", 20), ("dpmpp", 10), ("dpmpp", 5)]
+SAMPLERS = ("ddim", "dpmpp")
+SETTINGS = "ddim:50,ddim:20,ddim:10,ddim:5,ddim:3,ddim:2,ddim:1,dpmpp:20,dpmpp:10,dpmpp:5,dpmpp:3,dpmpp:2"
+REFERENCE = ("ddim", 50)
 KEYS = ["mouth_FBE", "upper_FBE", "EBE", "FDD"]
-CHECKED = ["mouth_FBE", "upper_FBE", "EBE"]  # lower is better; FDD is reported, not a criterion
+CHECKED = ["mouth_FBE", "upper_FBE", "EBE", "FDD"]  # lower is better
+SPREAD_KEPT = 0.5
+
+
+def parse_settings(text: str) -> list[tuple[str, int]]:
+    """``ddim:50,dpmpp:5`` -> [("ddim", 50), ("dpmpp", 5)]; DDIM 50 (the reference) is always included."""
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        sampler, _, steps = item.partition(":")
+        if sampler not in SAMPLERS or not steps.isdigit() or int(steps) < 1:
+            raise ValueError(f"--settings: {item!r}: expected SAMPLER:STEPS with SAMPLER one of {', '.join(SAMPLERS)} "
+                             "and STEPS a whole number >= 1")
+        if (sampler, int(steps)) in out:
+            raise ValueError(f"--settings: {item!r} given twice")
+        out.append((sampler, int(steps)))
+    return out if REFERENCE in out else [REFERENCE] + out
+
+
+def seed_spread(per_seed_preds: list[list[np.ndarray]]) -> float:
+    """Mean over clips and seed pairs of the RMS difference between two seeds' animations."""
+    dists = [float(np.sqrt(np.mean((a[i] - a[j]) ** 2))) for a in zip(*per_seed_preds)
+             for i in range(len(a)) for j in range(i + 1, len(a))]
+    return float(np.mean(dists)) if dists else float("nan")
 
 
 def holds(row: dict, ref: dict) -> bool:
-    return all(row[k]["mean"] <= ref[k]["mean"] + ref[k]["ci95"] for k in CHECKED)
+    quality = all(row[k]["mean"] <= ref[k]["mean"] + ref[k]["ci95"] for k in CHECKED)
+    spread = not ref["seed_spread"] > 0 or row["seed_spread"] >= SPREAD_KEPT * ref["seed_spread"]
+    return quality and spread
 
 
 def main(argv=None) -> int:
@@ -48,8 +80,13 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--runs", type=int, default=3, help="timing runs per setting (median)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--settings", default=SETTINGS, help="SAMPLER:STEPS, comma-separated (DDIM 50 always added)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/sampler_quality"))
     a = p.parse_args(argv)
+    try:
+        settings = parse_settings(a.settings)
+    except ValueError as e:
+        p.error(str(e))
     torch.set_num_threads(a.threads)
     corpus = Corpus(a.corpus)
     recs = corpus.split(a.split)[: a.limit]
@@ -59,11 +96,12 @@ def main(argv=None) -> int:
     signal = test_signal(10.0)
     t0 = time.perf_counter()
     rows = {}
-    for sampler, steps in SETTINGS:
-        per_seed = []
+    for sampler, steps in settings:
+        per_seed, per_seed_preds = [], []
         for seed in range(a.seeds):
             preds = [pipe.predict(au, g.shape[0], seed=seed, steps=steps, sampler=sampler) for au, g in zip(audios, gts)]
             per_seed.append(region_errors(preds, gts))
+            per_seed_preds.append([np.asarray(x, np.float64) for x in preds])
         pipe(signal, 16000, steps=steps, sampler=sampler)  # warm-up
         times = []
         for _ in range(a.runs):
@@ -71,26 +109,31 @@ def main(argv=None) -> int:
             pipe(signal, 16000, steps=steps, sampler=sampler)
             times.append(time.perf_counter() - s0)
         rows[f"{sampler} {steps}"] = {**{k: metrics.mean_interval([s[k] for s in per_seed]) for k in KEYS},
+                                      "seed_spread": seed_spread(per_seed_preds),
                                       "seconds_per_10s": statistics.median(times), "load_average": os.getloadavg()[0]}
-    ref = rows["ddim 50"]
+        print(f"{sampler} {steps}: done at {time.perf_counter() - t0:.0f} s", flush=True)
+    ref = rows["%s %d" % REFERENCE]
     for row in rows.values():
         row["holds_quality"] = holds(row, ref)
         row["time_ratio_to_ddim50"] = row["seconds_per_10s"] / ref["seconds_per_10s"]
     held = [k for k, r in rows.items() if r["holds_quality"]]
-    choice = min(held, key=lambda k: rows[k]["seconds_per_10s"])
+    order = {f"{s} {n}": i for i, (s, n) in enumerate(settings)}
+    choice = min(held, key=lambda k: (int(k.split()[1]), order[k]))
     load = os.getloadavg()
     result = {"corpus": str(a.corpus), "split": a.split, "clips": len(recs), "seeds": a.seeds,
               "audio_seconds": float(sum(len(x) for x in audios) / 16000), "checkpoint": str(a.checkpoint),
               "rows": rows, "choice": choice, "machine": f"{platform.machine()}, {os.cpu_count()} cores, {a.threads} thread(s)",
               "load_average_end": load, "seconds": time.perf_counter() - t0}
     lines = [f"# Sampler quality and speed ({a.corpus.name} {a.split}, {len(recs)} clips, {a.seeds} seeds)", "",
-             "| sampler, steps | " + " | ".join(KEYS) + " | s per 10 s audio | x DDIM 50 | holds quality |",
-             "|---|" + "---|" * (len(KEYS) + 3)]
+             "| sampler, steps | " + " | ".join(KEYS) + " | seed spread | s per 10 s audio | x DDIM 50 | holds quality |",
+             "|---|" + "---|" * (len(KEYS) + 4)]
     for k, r in rows.items():
         lines.append(f"| {k} | " + " | ".join(f"{r[m]['mean']:.4f} ± {r[m]['ci95']:.4f}" for m in KEYS)
-                     + f" | {r['seconds_per_10s']:.3f} | {r['time_ratio_to_ddim50']:.2f} | {'yes' if r['holds_quality'] else 'no'} |")
-    lines += ["", f"Holds quality: mouth FBE, upper FBE and EBE at most DDIM 50's mean + its 95 % seed interval. "
-              f"Fastest that holds: **{choice}**.",
+                     + f" | {r['seed_spread']:.4f} | {r['seconds_per_10s']:.3f} | {r['time_ratio_to_ddim50']:.2f} | {'yes' if r['holds_quality'] else 'no'} |")
+    lines += ["", f"Holds quality: mouth FBE, upper FBE, EBE and FDD at most DDIM 50's mean + its 95 % seed interval, "
+              f"and a seed spread (RMS difference between two seeds' animations) at least {SPREAD_KEPT:g} x DDIM 50's. "
+              f"Chosen (fewest steps that hold; at equal steps the first listed): **{choice}**.",
+              f"Command: `{' '.join(['python benchmarks/sampler_quality.py'] + [shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:])])}`",
               f"{result['machine']}; load average at the end {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}; "
               f"{result['seconds']:.0f} s. Times taken under that load: compare the ratios, not the seconds."]
     fileio.write_result_files(a.out, result, "\n".join(lines) + "\n")

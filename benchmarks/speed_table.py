@@ -4,8 +4,8 @@
         [--doc docs/results.md] [--out benchmarks/results/speed_table.json] [--also NAME=FOLDER --note TEXT]
 
 Rows (all on animate_speed's 10-s test signal, random weights except the shipped checkpoint):
-EmoDiffusion at its default settings (the shipped pipeline.json: DPM-Solver++ 5 steps, its fastest
-exact setting), each ``--also`` pipeline folder at its own settings (with and without the emotion reader),
+EmoDiffusion at its default settings (the shipped pipeline.json: the sampler and steps chosen by
+benchmarks/sampler_quality.py), each ``--also`` pipeline folder at its own settings (with and without the emotion reader),
 the same under bf16 autocast (not exact: docs/inference.md), and at DDIM 50; the paper-size denoisers (configs/paper.json: 9 layers, d = 256, n = 1)
 with the mel front end at DDIM 50, as configured (joint attention) and with
 ``denoiser.audio_attention = "audio_only"`` (its audio keys/values cached per window); the in-project baselines at their default configs; and
@@ -69,7 +69,7 @@ def paper_size_pipeline(audio_attention: str = "joint") -> EmoDiffusionPipeline:
 
 def bf16(pipe, audio):
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        return pipe(audio, 16000, seed=0, sampler="dpmpp", steps=5)
+        return pipe(audio, 16000, seed=0)
 
 
 def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]] = ()) -> list[tuple[str, object]]:
@@ -80,7 +80,7 @@ def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]]
     paper, paper_cached = paper_size_pipeline(), paper_size_pipeline("audio_only")
     tensor = torch.from_numpy(audio)[None]
     rows = [
-        (f"EmoDiffusion, default ({s.sampler} {s.steps}; the fastest exact setting)", lambda: pipe(audio, 16000, seed=0)),
+        (f"EmoDiffusion, default ({s.sampler} {s.steps}; benchmarks/sampler_quality.py's choice)", lambda: pipe(audio, 16000, seed=0)),
         ("the same without reading the emotion (read_emotion=False; animate reads it to print it)",
          lambda: pipe(audio, 16000, seed=0, read_emotion=False)),
     ]
@@ -91,7 +91,7 @@ def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]]
                  (f"{name} ({o.sampler} {o.steps}), without reading the emotion",
                   lambda other=other: other(audio, 16000, seed=0, read_emotion=False))]
     rows += [
-        ("EmoDiffusion, dpmpp 5 under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
+        (f"EmoDiffusion, {s.sampler} {s.steps} under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
         (DDIM50_ROW, lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
         (PAPER_ROW, lambda: paper(audio, 16000, seed=0)),
         ("the same with audio-only attention (audio keys/values cached), DDIM 50",

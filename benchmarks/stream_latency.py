@@ -121,7 +121,8 @@ def quality(a) -> None:
     recs = corpus.split("test")[:: max(1, len(corpus.split("test")) // a.clips)][: a.clips]
     gts = [corpus.load_blendshapes(r) for r in recs]
     audios = [corpus.load_audio(r) for r in recs]
-    runs = {"offline, checkpoint's 50 steps": lambda x: pipe(x, SAMPLE_RATE, seed=0).values,
+    default = f"offline, the checkpoint's default ({pipe.settings.sampler} {pipe.settings.steps})"
+    runs = {default: lambda x: pipe(x, SAMPLE_RATE, seed=0).values,
             f"offline, {a.steps} steps": lambda x: pipe(x, SAMPLE_RATE, seed=0, steps=a.steps).values,
             f"streamed, {a.steps} steps": lambda x: stream_frames(pipe, x, CHUNK, seed=0, steps=a.steps)}
     up, mo = list(DEFAULT_REGIONS.upper), list(DEFAULT_REGIONS.mouth)

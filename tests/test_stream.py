@@ -127,7 +127,7 @@ def test_stream_predictor_gives_benchmarks_the_stream(pipe):
 
 
 def test_the_stream_samples_with_ddim_whatever_pipeline_json_says(pipe, monkeypatch):
-    assert pipe.settings.sampler == "dpmpp"  # the shipped default; the streaming figures were measured with DDIM
+    monkeypatch.setattr(pipe.settings, "sampler", "dpmpp")  # a pipeline.json that names another sampler
     used = []
     real = pipe.generate_pieces
 
