@@ -64,14 +64,12 @@ def main(argv=None) -> int:
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     settings = [None]
     if a.settings:
-        from sampler_quality import SAMPLERS
+        from sampler_quality import parse_settings
 
-        settings = []
-        for item in a.settings.split(","):
-            sampler, _, steps = item.partition(":")
-            if sampler not in SAMPLERS or not steps.isdigit() or int(steps) < 1:
-                ap.error(f"--settings: {item!r}: expected SAMPLER:STEPS, SAMPLER one of {', '.join(SAMPLERS)}")
-            settings.append((sampler, int(steps)))
+        try:
+            settings = parse_settings(a.settings, with_reference=False)
+        except ValueError as e:
+            ap.error(str(e))
     print("| clip | sampler | --emotion | guidance | first window within later min-max (of seeds) | an ordinary window "
           "(expected) | mean over seeds: first / later min-max | first window surprised (of seeds) "
           "| browOuterUp first / later windows (mean over seeds) |")

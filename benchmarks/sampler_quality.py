@@ -44,8 +44,9 @@ CHECKED = ["mouth_FBE", "upper_FBE", "EBE", "FDD"]  # lower is better
 SPREAD_KEPT = 0.5
 
 
-def parse_settings(text: str) -> list[tuple[str, int]]:
-    """``ddim:50,dpmpp:5`` -> [("ddim", 50), ("dpmpp", 5)]; DDIM 50 (the reference) is always included."""
+def parse_settings(text: str, *, with_reference: bool = True) -> list[tuple[str, int]]:
+    """``ddim:50,dpmpp:5`` -> [("ddim", 50), ("dpmpp", 5)]; DDIM 50 (the reference) is put first
+    when missing, unless ``with_reference`` is False."""
     out = []
     for item in (x.strip() for x in text.split(",") if x.strip()):
         sampler, _, steps = item.partition(":")
@@ -55,7 +56,7 @@ def parse_settings(text: str) -> list[tuple[str, int]]:
         if (sampler, int(steps)) in out:
             raise ValueError(f"--settings: {item!r} given twice")
         out.append((sampler, int(steps)))
-    return out if REFERENCE in out else [REFERENCE] + out
+    return out if REFERENCE in out or not with_reference else [REFERENCE] + out
 
 
 def seed_spread(per_seed_preds: list[list[np.ndarray]]) -> float:

@@ -14,6 +14,7 @@ import sampler_quality as sq  # noqa: E402
 def test_settings_parse_and_always_include_the_reference():
     assert sq.parse_settings("dpmpp:5, ddim:2") == [("ddim", 50), ("dpmpp", 5), ("ddim", 2)]
     assert sq.parse_settings("ddim:1,ddim:50") == [("ddim", 1), ("ddim", 50)]
+    assert sq.parse_settings("dpmpp:5", with_reference=False) == [("dpmpp", 5)]
 
 
 @pytest.mark.parametrize("text, named", [("euler:5", "'euler:5'"), ("ddim:0", "'ddim:0'"), ("ddim", "'ddim'"),
