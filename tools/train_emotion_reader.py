@@ -1,11 +1,15 @@
 """Train and measure the emotion reader (emodiffusion/models/emotion_reader.py); seeded, one thread.
 
     python tools/train_emotion_reader.py --corpus /work/synth2000 [--mode normalised] [--world-lj]
-        [--reference] [--save emodiffusion/weights/default/emotion_reader] [--cache /tmp/emotion-reader-cache]
+        [--reference] [--f0-shift 6 --shift-copies 2] [--save emodiffusion/weights/default/emotion_reader]
+        [--cache /tmp/emotion-reader-cache]
 
 Training data: the synthetic corpus's train split and, with --world-lj, the LJ Speech clips in
 ../shared/data/real/speech/ljspeech (real neutral speech) re-synthesised with WORLD under each
 emotion's cue profile (emodiffusion/data/world_prosody.py); LJ001-0025..0032 are held out.
+``--f0-shift ST`` adds ``--shift-copies`` copies of every training track with its F0 moved by a
+random whole-take offset in -ST..ST semitones (seeded): speakers differ in F0 level more than
+emotions do, so the classifier is shown the same emotion at other voice heights.
 Measured: clip accuracy on the synthetic test split (held-out and seen voices, per language),
 on the held-out WORLD clips, and on the real emotional clips in ../shared/data/real/emotional-speech
 (evaluation only; never trained on) as counts: top-1 of the five with a class, arousal of the
@@ -133,6 +137,15 @@ def lj_data(rendered, originals, cfg, held_out: bool, use_reference: bool):
     return np.array(X, np.float32), np.array(Y), np.array(I, np.float32), np.array(clip)
 
 
+def shifted(tracks: dict, rng: np.random.Generator, semitones: float) -> dict:
+    """The tracks with each take's F0 moved by one random offset in -semitones..semitones."""
+    out = {}
+    for k, tr in tracks.items():
+        factor = 2.0 ** (rng.uniform(-semitones, semitones) / 12.0)
+        out[k] = prosody.ProsodyTrack(f0=tr.f0 * factor, energy=tr.energy, tilt=tr.tilt)
+    return out
+
+
 def train(X, Y, I, cfg, seed, epochs=60):
     torch.manual_seed(seed)
     gen = np.random.default_rng(seed)
@@ -188,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--smooth", type=int, default=7,
                     help="windows the read probabilities are averaged over (odd); 7 = 3.5 s, longer than a phrase's "
                          "declination, which a shorter span reads as an emotion change (docs/model.md)")
+    ap.add_argument("--f0-shift", type=float, default=0.0, help="semitones: train on F0-shifted copies too")
+    ap.add_argument("--shift-copies", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--cache", default="/tmp/emotion-reader-cache", help="prosody tracks are cached here")
@@ -210,6 +225,16 @@ def main(argv=None) -> int:
         rendered, originals = world_lj(cache, a.seed)
         parts.append(lj_data(rendered, originals, cfg, False, a.reference))
         lj_val = lj_data(rendered, originals, cfg, True, a.reference)
+    if a.f0_shift < 0 or a.shift_copies < 1:
+        ap.error("--f0-shift must be >= 0 and --shift-copies >= 1")
+    rng = np.random.default_rng(a.seed + 1)
+    for _ in range(a.shift_copies if a.f0_shift > 0 else 0):
+        if not a.no_synth:
+            train_ids = {r.id for r in corpus.split("train")}
+            parts.append(synth_data(corpus, shifted({k: v for k, v in tracks.items() if k in train_ids}, rng, a.f0_shift),
+                                    cfg, "train", a.reference))
+        if a.world_lj or a.no_synth:
+            parts.append(lj_data(shifted(rendered, rng, a.f0_shift), originals, cfg, False, a.reference))
     X, Y, I = (np.concatenate([p[i] for p in parts]) for i in range(3))
     model = train(X, Y, I, cfg, a.seed, a.epochs)
     Xs, Ys, _, cs = synth_data(corpus, tracks, cfg, "test", a.reference)
@@ -230,6 +255,8 @@ def main(argv=None) -> int:
     print("| mode | training | reference | synth test, held-out voices | seen voices | held-out voices per language "
           "| WORLD LJ held out | real top-1 (of 5) | real arousal (of 5) | disgust read as |")
     train_desc = "+".join((["synth"] if not a.no_synth else []) + (["WORLD-LJ"] if (a.world_lj or a.no_synth) else []))
+    if a.f0_shift > 0:
+        train_desc += f", F0 shifted +-{a.f0_shift:g} st x{a.shift_copies}"
     langs = ", ".join(f"{k} {v:.2f}" for k, v in per_lang.items())
     print(f"| {a.mode} | {train_desc} | {'yes' if a.reference else 'no'} | {acc_held:.3f} ({n_held}) | {acc_seen:.3f} ({n_seen}) "
           f"| {langs} | {lj_acc:.3f} | {top1}/5 | {ar}/5 | {rows['disgust'][1]} |")
