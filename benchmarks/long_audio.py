@@ -9,7 +9,10 @@ Each duration runs in a fresh child process that animates a WAV file (animate_sp
 signal, looped to that length) through EmoDiffusionPipeline with ``max_duration`` raised, and
 reports its own peak RSS (resource.getrusage) and the pipeline's time, after one warm-up call on
 the file's first 2 s (a cold first call pays one-off costs that would make the short reference
-slow and every long file look better than linear). Time per audio second relative to the shortest
+slow and every long file look better than linear); lengths up to a minute are timed
+``--short-runs`` times and the median kept (one call of 10 s varies by a third).
+``--spectrum-chunk`` overrides prosody.SPECTRUM_CHUNK (the reader's spectra per piece) in the
+child, to measure that choice. Time per audio second relative to the shortest
 duration shows whether time is linear. Sampler and steps: the checkpoint's unless given.
 """
 
@@ -27,17 +30,24 @@ from pathlib import Path
 CHILD = r"""
 import json, resource, sys, time, torch
 from emodiffusion.pipeline import EmoDiffusionPipeline
+import statistics
 import soundfile as sf
-path, checkpoint, steps, sampler, threads, seconds = sys.argv[1:7]
+from emodiffusion.audio import prosody
+path, checkpoint, steps, sampler, threads, seconds, repeats, chunk = sys.argv[1:9]
 torch.set_num_threads(int(threads))
+if chunk:
+    prosody.SPECTRUM_CHUNK = int(chunk)
 pipe = EmoDiffusionPipeline.from_pretrained(checkpoint)
 kw = {"steps": int(steps) if steps else None, "sampler": sampler or None}
-pipe(sf.read(path, frames=32000, dtype="float32")[0], 16000, seed=0, **kw)  # warm-up
+pipe(sf.read(path, frames=32000, dtype="float32")[0], 16000, seed=0, **kw)  # warm-up (the file is 16 kHz)
 rss_loaded = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-t0 = time.perf_counter()
-anim = pipe(path, seed=0, max_duration=float(seconds) + 1, progress=False, **kw)
-took = time.perf_counter() - t0
-print(json.dumps({"seconds": took, "frames": int(anim.values.shape[0]),
+times = []
+for _ in range(int(repeats)):
+    t0 = time.perf_counter()
+    anim = pipe(path, seed=0, max_duration=float(seconds) + 1, progress=False, **kw)
+    times.append(time.perf_counter() - t0)
+took = statistics.median(times)
+print(json.dumps({"seconds": took, "runs": len(times), "frames": int(anim.values.shape[0]),
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "rss_after_load_mb": rss_loaded / 1024}))
 """
@@ -69,6 +79,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None, help="default: the checkpoint's")
     p.add_argument("--sampler", default=None, help="default: the checkpoint's")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--short-runs", type=int, default=5, help="timed calls for lengths up to 60 s (median)")
+    p.add_argument("--spectrum-chunk", type=int, default=None, help="prosody.SPECTRUM_CHUNK in the child")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/long_audio.json"))
     a = p.parse_args(argv)
     rows = []
@@ -79,7 +91,8 @@ def main(argv=None) -> int:
             write_signal(wav, seconds)
             load = os.getloadavg()[0]
             out = subprocess.run([sys.executable, "-c", CHILD, str(wav), str(a.checkpoint), str(a.steps or ""), a.sampler or "",
-                                  str(a.threads), str(seconds)], capture_output=True, text=True, env=env)
+                                  str(a.threads), str(seconds), str(a.short_runs if seconds <= 60 else 1),
+                                  str(a.spectrum_chunk or "")], capture_output=True, text=True, env=env)
             if out.returncode:
                 raise SystemExit(f"the child for {seconds:g} s failed:\n{out.stderr[-2000:]}")
             row = {"audio_seconds": seconds, **json.loads(out.stdout.strip().splitlines()[-1]), "load_average": load}
@@ -90,8 +103,12 @@ def main(argv=None) -> int:
     for r in rows:
         r["time_vs_linear"] = (r["seconds"] / r["audio_seconds"]) / (base["seconds"] / base["audio_seconds"])
         r["rss_growth_mb"] = r["peak_rss_mb"] - base["peak_rss_mb"]
-    own = json.loads((a.checkpoint / "pipeline.json").read_text())
-    result = {"steps": a.steps or own["steps"], "sampler": a.sampler or own["sampler"], "threads": a.threads, "checkpoint": str(a.checkpoint),
+    from emodiffusion.pipeline_settings import PipelineSettings
+
+    where = a.checkpoint / "pipeline.json"
+    own = PipelineSettings.from_json(json.loads(where.read_text()), str(where))
+    result = {"steps": a.steps or own.steps, "sampler": a.sampler or own.sampler, "threads": a.threads,
+              "spectrum_chunk": a.spectrum_chunk or "shipped", "checkpoint": str(a.checkpoint),
               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "rows": rows,
               "note": "time_vs_linear = time per audio second / that of the shortest duration (1 = linear)"}
     fileio.write_json(a.out, result, overwrite=True)

@@ -66,6 +66,14 @@ def seed_spread(per_seed_preds: list[list[np.ndarray]]) -> float:
     return float(np.mean(dists)) if dists else float("nan")
 
 
+def choose(rows: dict, settings: list[tuple[str, int]]) -> str:
+    """The row that holds quality with the fewest steps; at equal steps the one listed first."""
+    held = [(n, i, f"{s} {n}") for i, (s, n) in enumerate(settings) if rows[f"{s} {n}"]["holds_quality"]]
+    if not held:
+        raise SystemExit("no setting holds quality, not even DDIM 50 against itself: look at the table")
+    return min(held)[2]
+
+
 def holds(row: dict, ref: dict) -> bool:
     quality = all(row[k]["mean"] <= ref[k]["mean"] + ref[k]["ci95"] for k in CHECKED)
     spread = not ref["seed_spread"] > 0 or row["seed_spread"] >= SPREAD_KEPT * ref["seed_spread"]
@@ -88,6 +96,8 @@ def main(argv=None) -> int:
         settings = parse_settings(a.settings)
     except ValueError as e:
         p.error(str(e))
+    if a.seeds < 2:
+        p.error(f"--seeds: the seed interval and the seed spread need at least 2 seeds, got {a.seeds}")
     torch.set_num_threads(a.threads)
     corpus = Corpus(a.corpus)
     recs = corpus.split(a.split)[: a.limit]
@@ -117,9 +127,7 @@ def main(argv=None) -> int:
     for row in rows.values():
         row["holds_quality"] = holds(row, ref)
         row["time_ratio_to_ddim50"] = row["seconds_per_10s"] / ref["seconds_per_10s"]
-    held = [k for k, r in rows.items() if r["holds_quality"]]
-    order = {f"{s} {n}": i for i, (s, n) in enumerate(settings)}
-    choice = min(held, key=lambda k: (int(k.split()[1]), order[k]))
+    choice = choose(rows, settings)
     load = os.getloadavg()
     result = {"corpus": str(a.corpus), "split": a.split, "clips": len(recs), "seeds": a.seeds,
               "audio_seconds": float(sum(len(x) for x in audios) / 16000), "checkpoint": str(a.checkpoint),

@@ -44,3 +44,13 @@ def test_a_setting_holds_only_with_its_quality_and_its_spread():
     smooth = row(0.19, 0.08)
     smooth["FDD"] = {"mean": 0.25, "ci95": 0.0}
     assert not sq.holds(smooth, ref)               # the upper face's motion smoothed away
+
+
+def test_the_choice_is_the_fewest_steps_that_hold_then_the_first_listed():
+    settings = [("ddim", 50), ("ddim", 2), ("dpmpp", 2), ("ddim", 1), ("dpmpp", 5)]
+    rows = {f"{s} {n}": {"holds_quality": True} for s, n in settings}
+    rows["ddim 1"]["holds_quality"] = False
+    assert sq.choose(rows, settings) == "ddim 2"
+    assert sq.choose(rows, [settings[0], settings[2], settings[1], settings[3], settings[4]]) == "dpmpp 2"
+    rows["ddim 2"]["holds_quality"] = rows["dpmpp 2"]["holds_quality"] = False
+    assert sq.choose(rows, settings) == "dpmpp 5"

@@ -7,9 +7,10 @@
 Training data: the synthetic corpus's train split and, with --world-lj, the LJ Speech clips in
 ../shared/data/real/speech/ljspeech (real neutral speech) re-synthesised with WORLD under each
 emotion's cue profile (emodiffusion/data/world_prosody.py); LJ001-0025..0032 are held out.
-``--f0-shift ST`` adds ``--shift-copies`` copies of every training track with its F0 moved by a
-random whole-take offset in -ST..ST semitones (seeded): speakers differ in F0 level more than
-emotions do, so the classifier is shown the same emotion at other voice heights.
+``--f0-shift ST`` (absolute features, no reference) adds ``--shift-copies`` copies of every
+training track with its F0 moved by a random offset per take in -ST..ST semitones (seeded):
+speakers differ in F0 level more than emotions do, so the classifier is shown the same emotion
+at other voice heights.
 Measured: clip accuracy on the synthetic test split (held-out and seen voices, per language),
 on the held-out WORLD clips, and on the real emotional clips in ../shared/data/real/emotional-speech
 (evaluation only; never trained on) as counts: top-1 of the five with a class, arousal of the
@@ -209,6 +210,12 @@ def main(argv=None) -> int:
     ap.add_argument("--save", help="write the reader to this checkpoint stem")
     ap.add_argument("--force", action="store_true", help="overwrite --save")
     a = ap.parse_args(argv)
+    if a.f0_shift < 0 or a.shift_copies < 1:
+        ap.error("--f0-shift must be >= 0 and --shift-copies >= 1")
+    if a.f0_shift > 0 and (a.mode != "absolute" or a.reference):
+        # a whole-take shift cancels in features taken relative to the take, and would break the
+        # tie between a take and its reference clip
+        ap.error("--f0-shift: only with --mode absolute and without --reference")
     torch.set_num_threads(1)
     t0 = time.time()
     cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth)
@@ -225,8 +232,6 @@ def main(argv=None) -> int:
         rendered, originals = world_lj(cache, a.seed)
         parts.append(lj_data(rendered, originals, cfg, False, a.reference))
         lj_val = lj_data(rendered, originals, cfg, True, a.reference)
-    if a.f0_shift < 0 or a.shift_copies < 1:
-        ap.error("--f0-shift must be >= 0 and --shift-copies >= 1")
     rng = np.random.default_rng(a.seed + 1)
     for _ in range(a.shift_copies if a.f0_shift > 0 else 0):
         if not a.no_synth:

@@ -140,9 +140,9 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
 
 
 def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
-    """Energy and tilt of track frames [a, b): per frame, so any split gives the same values; kept
-    to SPECTRUM_CHUNK frames at a time, whose arrays stay in cache (a minute in one piece ran 8 x
-    slower per frame than 10 s)."""
+    """Energy and tilt of track frames [a, b): per frame, so any split gives the same values. Kept
+    to SPECTRUM_CHUNK frames at a time: a whole 120-s block's frames and spectra are hundreds of MB
+    (10 min of audio: 601 MB peak against 463 MB, docs/inference.md "Long audio")."""
     hop = int(HOP_S * sample_rate)
     # 25 ms Hann frames centred on the track's times: frame k reads samples from
     # k * hop + hop // 2 - win // 2, zeros outside the audio.
