@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -27,7 +28,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from emodiffusion import lipsync, metrics  # noqa: E402
+from emodiffusion import fileio, lipsync, metrics  # noqa: E402
 from emodiffusion.blendshapes import DEFAULT_REGIONS  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 
@@ -47,12 +48,15 @@ def capture():
     from emodiffusion.data.corpus import Corpus
     from emodiffusion.data.importers import ImportOptions, import_captures
 
-    out = Path(tempfile.mkdtemp()) / "llf"
-    import_captures("livelinkface", [SHARED / "livelinkface-speech"], out, ImportOptions(split="test", language="en"),
-                    force=True, echo=lambda *a: None)
-    corpus = Corpus(out)
-    rec = corpus.split("test")[0]
-    return corpus.load_audio(rec), corpus.load_blendshapes(rec)
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        import_captures("livelinkface", [SHARED / "livelinkface-speech"], tmp / "llf",
+                        ImportOptions(split="test", language="en"), force=True, echo=lambda *a: None)
+        corpus = Corpus(tmp / "llf")
+        rec = corpus.split("test")[0]
+        return corpus.load_audio(rec), corpus.load_blendshapes(rec)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv=None) -> int:
@@ -61,6 +65,7 @@ def main(argv=None) -> int:
     ap.add_argument("--powers", default="0,0.25,0.5")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--corpus", type=Path, default=None, help="a synthetic corpus for the mouth FBE")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "jaw_loudness_gain.md")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     powers = [float(x) for x in a.powers.split(",")]
@@ -90,17 +95,19 @@ def main(argv=None) -> int:
         preds = [pipe.predict(x, len(g), seed=0) for x, g in zip(auds, gts)]
         for p in powers:
             rows[p]["fbe"] = metrics.fbe([gained(y, x, p) for y, x in zip(preds, auds)], gts, list(DEFAULT_REGIONS.mouth))
-    print(f"`python benchmarks/jaw_loudness_gain.py {' '.join(argv if argv is not None else sys.argv[1:])}`: "
-          f"{platform.machine()}, {os.cpu_count()} cores, one torch thread, load average {os.getloadavg()[0]:.1f} "
-          f"at the end; the shipped sampler ({pipe.settings.sampler} {pipe.settings.steps}).\n")
-    print("| jawOpen x (loudness / peak) ^ p | real speech, clean: open vs closure+silence / open vs bilabial | "
-          "reverberant | jaw r with the Live Link Face capture | jaw MSE against it | synthetic mouth FBE, T0 |")
-    print("|---|---|---|---|---|---|")
+    lines = [f"`python benchmarks/jaw_loudness_gain.py {' '.join(argv if argv is not None else sys.argv[1:])}`: "
+             f"{platform.machine()}, {os.cpu_count()} cores, one torch thread, load average {os.getloadavg()[0]:.1f} "
+             f"at the end; the shipped sampler ({pipe.settings.sampler} {pipe.settings.steps}).", "",
+             "| jawOpen x (loudness / peak) ^ p | real speech, clean: open vs closure+silence / open vs bilabial | "
+             "reverberant | jaw r with the Live Link Face capture | jaw MSE against it | synthetic mouth FBE, T0 |",
+             "|---|---|---|---|---|---|"]
     for p in powers:
         r = rows[p]
         fbe = f"{r['fbe']:.4f}" if "fbe" in r else ""
-        print(f"| p = {p:g} | {r['clean'][0]:.3f} / {r['clean'][1]:.3f} | {r['reverb'][0]:.3f} / {r['reverb'][1]:.3f} "
-              f"| {r['r']:.3f} | {r['mse']:.5f} | {fbe} |")
+        lines.append(f"| p = {p:g} | {r['clean'][0]:.3f} / {r['clean'][1]:.3f} | {r['reverb'][0]:.3f} / "
+                     f"{r['reverb'][1]:.3f} | {r['r']:.3f} | {r['mse']:.5f} | {fbe} |")
+    fileio.write_text(a.out, "\n".join(lines) + "\n", overwrite=True)
+    print("\n".join(lines))
     return 0
 
 

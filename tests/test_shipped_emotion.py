@@ -50,7 +50,7 @@ def test_no_first_window_looks_surprised_on_long_real_speech(pipe, emotion, guid
     surprised, and its upper-face mean must not stand above every later window's by a margin.
 
     The issue's full check, the first window's upper-face mean inside the later windows' min-max,
-    is not asserted: an ordinary window fails it by chance ((n - 2) / n of seeds pass, about 5 of 7
+    is not asserted: an ordinary window passes it only with probability (n - 2) / n (5/7
     here), and over 6 seeds and their means it is missed at both DDIM 2 and DPM-Solver++ 5 (the
     first window slightly less emotional than the rest): benchmarks/first_window.py reports it.
     """
