@@ -104,6 +104,14 @@ def test_whole_model_generate_and_latent_normaliser():
     assert bs.shape == (2, 8, 51) and mask.sum(1).tolist() == [8, 5] and torch.all(bs[1, 5:] == 0)
     again, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
     assert torch.equal(bs, again)  # eta = 0 and a seeded generator: reproducible
+    # generation runs in eval mode whatever the modules' modes, and gives each its own mode back
+    cfg.vae.vae.transformer.dropout = 0.0
+    model.train()
+    model.vae.eval()
+    before = {name: m.training for name, m in model.named_modules()}
+    in_train, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
+    assert torch.equal(in_train, bs)
+    assert {name: m.training for name, m in model.named_modules()} == before
     norm = LatentNormalizer(1, 4)
     z = torch.randn(100, 1, 4) * 3 + 2
     norm.fit(z)

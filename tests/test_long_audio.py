@@ -69,6 +69,16 @@ def test_envelope_equals_the_float64_copy_without_making_it():
     assert peak < audio.nbytes / 4  # per window: no copy of the whole audio (float64 would be 2x its bytes)
 
 
+@pytest.mark.parametrize("hop, extra", [(640, 3), (16000 / 60, 0), (16000 / 30, -2)])
+def test_envelope_blocks_and_the_cut_windows_at_the_ends_equal_one_window_at_a_time(monkeypatch, hop, extra):
+    import emodiffusion.models.audio_encoder as enc
+
+    audio = np.random.default_rng(1).standard_normal(16000 * 2 + 77).astype(np.float32) * 0.2
+    frames = int(len(audio) / hop) + extra
+    monkeypatch.setattr(enc, "ENVELOPE_BLOCK", 3)
+    assert np.array_equal(speech_envelope(audio, hop, frames=frames), _envelope_of_a_float64_copy(audio, hop, frames))
+
+
 def test_pipeline_joins_many_batches_as_the_whole_join_would(monkeypatch):
     from tests.test_pipeline import TINY, speech_like
     from emodiffusion.models.config import ModelConfig

@@ -124,6 +124,9 @@ def frames_for_samples(num_samples: int, sample_rate: int, fps: float) -> int:
     return int(round(num_samples * fps / sample_rate))
 
 
+ENVELOPE_BLOCK = 8  # full windows of speech_envelope converted to float64 at once (about 300 KB)
+
+
 # The loudness per frame: the pipeline's silence gate and the lip-sync metrics use it.
 def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) -> np.ndarray:
     """RMS loudness per animation frame of ``hop`` samples (``timing.samples_per_frame``): the
@@ -132,9 +135,17 @@ def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) ->
     audio = np.asarray(audio)
     n = frames if frames is not None else int(round(len(audio) / hop))
     half = int(round(hop))  # a window of two hops, centred on the frame time
+    centres = np.array([int(round(k * hop)) for k in range(n)], dtype=np.int64)
     out = np.zeros(n)
-    for k in range(n):
-        c = int(round(k * hop))
+    full = (centres >= half) & (centres + half <= len(audio))  # windows inside the audio
+    whole = np.flatnonzero(full)
+    span = np.arange(2 * half)
+    for a in range(0, len(whole), ENVELOPE_BLOCK):  # full windows a block at a time (flat memory)
+        ks = whole[a:a + ENVELOPE_BLOCK]
+        w = audio[(centres[ks] - half)[:, None] + span[None, :]].astype(np.float64)
+        out[ks] = np.sqrt(np.mean(w * w, axis=1))
+    for k in np.flatnonzero(~full):  # windows cut by the ends of the audio
+        c = int(centres[k])
         w = audio[max(0, c - half):c + half].astype(np.float64)
         out[k] = np.sqrt(np.mean(w * w)) if w.size else 0.0
     return out
