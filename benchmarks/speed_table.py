@@ -12,7 +12,11 @@ with the mel front end at DDIM 50, as configured (joint attention) and with
 wav2vec2-large-xlsr-53's forward pass (transformers builds it from a config, nothing is
 downloaded), the paper's frozen encoder, as the reference. The rows are timed in rounds (each
 round times every row once) and the median per row is kept, so a change of load during the run
-touches all rows alike; ratios are to the reference's median. Writes the JSON and replaces the
+touches all rows alike. Ratios are to the reference's fastest run, over the rounds and ``--runs``
+more runs back to back after them: a 1.2 GB model, its time on the 2-core dev machine swung from
+1.7 to 6.7 s within one session with the memory state (slowest when it ran between the other rows)
+while the small rows held still, so its fastest run is its least disturbed one, and a ratio to it
+can only be too high, never flattering. Writes the JSON and replaces the
 "## Speed" section of ``--doc`` (the rest of the file is kept).
 """
 
@@ -140,7 +144,8 @@ def targets(ratios: list[float]) -> dict:
 
 
 def render(result: dict) -> str:
-    rows, ref = result["rows"], result["rows"][result["reference"]]["seconds_median"]
+    rows = result["rows"]
+    ref = result.get("reference_seconds", rows[result["reference"]]["seconds_median"])
     ls, le = result["load_average_start"], result["load_average_end"]
     busy = max(ls[0], le[0]) > 0.5 * result.get("cores", 2)
     lines = [SECTION, "",
@@ -149,11 +154,15 @@ def render(result: dict) -> str:
              + (f" --note {shlex.quote(result['note'])}" if result.get("note") else "")
              + (f" --threads {result['threads']}" if result.get("threads_given") else "") + f"` on {result['date']}: "
              f"{result['audio_seconds']:g} s of speech (benchmarks/animate_speed.py's test signal); median of "
-             f"{result['rounds']} rounds after a warm-up. {result['machine']}; load average {ls[0]:.2f} at the start, "
+             f"{result['rounds']} rounds after a warm-up; ratios to the reference's fastest run, in the rounds or "
+             f"{result['rounds']} more back to back ({ref:.3f} s; its median in the rounds "
+             f"{rows[result['reference']]['seconds_median']:.3f} s). "
+             f"{result['machine']}; load average {ls[0]:.2f} at the start, "
              f"{le[0]:.2f} at the end" + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
              + ". Random weights except the shipped checkpoint's rows.", "",
              "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
     lines += [f"| {k} | {r['seconds_median']:.3f} | {r['seconds_median'] / ref:.4f} (1/{ref / r['seconds_median']:.0f}) |"
+              if k != result["reference"] else f"| {k} | {ref:.3f} (fastest run) | 1.0000 (1/1) |"
               for k, r in rows.items()]
     if result.get("note"):
         lines += ["", result["note"]]
@@ -207,14 +216,20 @@ def measure(a) -> dict:
             times[name].append(time.perf_counter() - t0)
     ref_name = rows[-1][0]
     med = {k: statistics.median(v) for k, v in times.items()}
-    ref = med[ref_name]
+    back_to_back = []
+    for _ in range(a.runs):
+        t0 = time.perf_counter()
+        rows[-1][1]()
+        back_to_back.append(time.perf_counter() - t0)
+    ref = min(times[ref_name] + back_to_back)  # its least disturbed run (see the docstring)
     names = [n for n, _ in rows]
     machine = f"{cpu_name()}, {available_cores()} cores, {threads} torch thread(s); torch {torch.__version__}"
     return {"audio_seconds": a.seconds, "rounds": a.runs, "machine": machine, "threads": threads, "threads_given": a.threads is not None, "cores": available_cores(),
             "load_average_start": load_start, "load_average_end": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "rows": {k: {"seconds_median": med[k], "seconds_all": times[k], "ratio_to_reference": med[k] / ref} for k in names},
-            "reference": ref_name, "also": a.also, "note": a.note, "targets": targets([med[names[0]] / ref, med[DDIM50_ROW] / ref, med[PAPER_ROW] / ref])}
+            "reference": ref_name, "reference_seconds": ref, "reference_back_to_back": back_to_back,
+            "reference_rule": "fastest run, rounds and back to back", "also": a.also, "note": a.note, "targets": targets([med[names[0]] / ref, med[DDIM50_ROW] / ref, med[PAPER_ROW] / ref])}
 
 
 if __name__ == "__main__":
