@@ -14,7 +14,7 @@ downloaded), the paper's frozen encoder, as the reference. The rows are timed in
 round times every row once) and the median per row is kept, so a change of load during the run
 touches all rows alike. Ratios are to the reference's fastest run, over the rounds and ``--runs``
 more runs back to back after them: a 1.2 GB model, its time on the 2-core dev machine swung from
-1.7 to 6.7 s within one session with the memory state (slowest when it ran between the other rows)
+2.3 to 6.7 s across one session's runs of this script (slowest when it ran between the other rows)
 while the small rows held still, so its fastest run is its least disturbed one, and a ratio to it
 can only be too high, never flattering. Writes the JSON and replaces the
 "## Speed" section of ``--doc`` (the rest of the file is kept).
