@@ -83,6 +83,10 @@ def main(argv=None) -> int:
     p.add_argument("--spectrum-chunk", type=int, default=None, help="prosody.SPECTRUM_CHUNK in the child")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/long_audio.json"))
     a = p.parse_args(argv)
+    if a.short_runs < 1:
+        p.error(f"--short-runs: at least 1, got {a.short_runs}")
+    if a.spectrum_chunk is not None and a.spectrum_chunk < 1:
+        p.error(f"--spectrum-chunk: at least 1 frame, got {a.spectrum_chunk}")
     rows = []
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), os.environ.get("PYTHONPATH", "")])}
     with tempfile.TemporaryDirectory() as tmp:

@@ -145,7 +145,8 @@ def targets(ratios: list[float]) -> dict:
 
 def render(result: dict) -> str:
     rows = result["rows"]
-    ref = result.get("reference_seconds", rows[result["reference"]]["seconds_median"])
+    fastest = "reference_seconds" in result  # results written before the fastest-run rule hold a median
+    ref = result["reference_seconds"] if fastest else rows[result["reference"]]["seconds_median"]
     ls, le = result["load_average_start"], result["load_average_end"]
     busy = max(ls[0], le[0]) > 0.5 * result.get("cores", 2)
     lines = [SECTION, "",
@@ -154,15 +155,16 @@ def render(result: dict) -> str:
              + (f" --note {shlex.quote(result['note'])}" if result.get("note") else "")
              + (f" --threads {result['threads']}" if result.get("threads_given") else "") + f"` on {result['date']}: "
              f"{result['audio_seconds']:g} s of speech (benchmarks/animate_speed.py's test signal); median of "
-             f"{result['rounds']} rounds after a warm-up; ratios to the reference's fastest run, in the rounds or "
-             f"{result['rounds']} more back to back ({ref:.3f} s; its median in the rounds "
-             f"{rows[result['reference']]['seconds_median']:.3f} s). "
-             f"{result['machine']}; load average {ls[0]:.2f} at the start, "
+             f"{result['rounds']} rounds after a warm-up; "
+             + (f"ratios to the reference's fastest run, in the rounds or {result['rounds']} more back to back "
+                f"({ref:.3f} s; its median in the rounds {rows[result['reference']]['seconds_median']:.3f} s). "
+                if fastest else "ratios to the reference's median. ")
+             + f"{result['machine']}; load average {ls[0]:.2f} at the start, "
              f"{le[0]:.2f} at the end" + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
              + ". Random weights except the shipped checkpoint's rows.", "",
              "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
     lines += [f"| {k} | {r['seconds_median']:.3f} | {r['seconds_median'] / ref:.4f} (1/{ref / r['seconds_median']:.0f}) |"
-              if k != result["reference"] else f"| {k} | {ref:.3f} (fastest run) | 1.0000 (1/1) |"
+              if k != result["reference"] or not fastest else f"| {k} | {ref:.3f} (fastest run) | 1.0000 (1/1) |"
               for k, r in rows.items()]
     if result.get("note"):
         lines += ["", result["note"]]

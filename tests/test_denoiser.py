@@ -105,7 +105,11 @@ def test_whole_model_generate_and_latent_normaliser():
     again, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
     assert torch.equal(bs, again)  # eta = 0 and a seeded generator: reproducible
     # generation runs in eval mode whatever the modules' modes, and gives each its own mode back
-    cfg.vae.vae.transformer.dropout = 0.0
+    # (a model with dropout: in train mode its outputs would differ)
+    cfg.denoiser.transformer = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.3)
+    torch.manual_seed(0)
+    model = EmoDiffusion(cfg)
+    bs, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
     model.train()
     model.vae.eval()
     before = {name: m.training for name, m in model.named_modules()}

@@ -134,3 +134,20 @@ def test_spectra_taken_in_chunks_equal_the_spectra_of_the_whole_take(monkeypatch
     chunked = prosody.track(x, SR)
     assert len(chunked.energy) == len(whole.energy) == len(whole.f0)
     assert np.array_equal(chunked.energy, whole.energy) and np.array_equal(chunked.tilt, whole.tilt)
+
+
+@pytest.mark.parametrize("args", [["--f0-shift", "6"], ["--mode", "absolute", "--reference", "--f0-shift", "6"],
+                                  ["--mode", "absolute", "--f0-shift", "-1"],
+                                  ["--mode", "absolute", "--f0-shift", "6", "--shift-copies", "0"]])
+def test_the_reader_recipe_refuses_an_f0_shift_that_would_cancel_or_break(args, capsys):
+    """A whole-take F0 shift cancels in features taken relative to the take and breaks the tie to a
+    reference clip: refused by name before any corpus is read."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import train_emotion_reader
+
+    with pytest.raises(SystemExit) as e:
+        train_emotion_reader.main(["--corpus", "/no/such/corpus", *args])
+    assert e.value.code == 2 and "--f0-shift" in capsys.readouterr().err

@@ -276,7 +276,7 @@ class EmoDiffusion(nn.Module):
                                     generator=generator, temperature=temperature, sampler=sampler)
             return y.reshape(B, average, *y.shape[1:]).mean(1), mask[::average]
         # eval mode for generation, each module's own mode restored after; skipped when already in
-        # eval (a full .eval() / .train() pass over the modules costs 3 ms, 5 % of a 10-s call)
+        # eval (a full .eval() / .train() pass over the modules costs 3 ms, about 3 % of a 10-s call)
         training = [m for m in self.modules() if m.training]
         if training:
             self.eval()
