@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -36,10 +35,16 @@ SHARED = ROOT.parent / "shared" / "data" / "real"
 J = lipsync.JAW_OPEN
 
 
-def gained(values: np.ndarray, audio: np.ndarray, p: float) -> np.ndarray:
-    loud = lipsync.frame_loudness(audio, len(values))
+def relative_loudness(audio: np.ndarray, frames: int) -> np.ndarray:
+    """Each frame's loudness over the take's loudest frame's (lipsync.frame_loudness)."""
+    loud = lipsync.frame_loudness(audio, frames)
+    return loud / max(float(loud.max()), 1e-9)
+
+
+def gained(values: np.ndarray, rel: np.ndarray, p: float) -> np.ndarray:
+    """``values`` with jawOpen multiplied by ``rel ** p`` (``rel``: relative_loudness)."""
     out = np.array(values, np.float64)
-    out[:, J] *= (loud / max(float(loud.max()), 1e-9)) ** p
+    out[:, J] *= rel ** p
     return out
 
 
@@ -48,15 +53,12 @@ def capture():
     from emodiffusion.data.corpus import Corpus
     from emodiffusion.data.importers import ImportOptions, import_captures
 
-    tmp = Path(tempfile.mkdtemp())
-    try:
-        import_captures("livelinkface", [SHARED / "livelinkface-speech"], tmp / "llf",
+    with tempfile.TemporaryDirectory() as tmp:
+        import_captures("livelinkface", [SHARED / "livelinkface-speech"], Path(tmp) / "llf",
                         ImportOptions(split="test", language="en"), force=True, echo=lambda *a: None)
-        corpus = Corpus(tmp / "llf")
+        corpus = Corpus(Path(tmp) / "llf")
         rec = corpus.split("test")[0]
         return corpus.load_audio(rec), corpus.load_blendshapes(rec)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv=None) -> int:
@@ -68,20 +70,25 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "jaw_loudness_gain.md")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
-    powers = [float(x) for x in a.powers.split(",")]
+    try:
+        powers = [float(x) for x in a.powers.split(",")]
+    except ValueError:
+        ap.error(f"--powers: expected comma-separated numbers, got {a.powers!r}")
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     clips = lipsync.aligned_clips(SHARED / "speech", ROOT / "benchmarks" / "results" / "real_speech_alignments")
     rows = {p: {} for p in powers}
     for cond in ("clean", "reverb"):
         audios = [lipsync.CONDITIONS[cond](c.audio, 1000 + i) for i, c in enumerate(clips)]
         raw = [pipe.predict(x, c.frames, seed=0) for x, c in zip(audios, clips)]
+        rels = [relative_loudness(x, c.frames) for x, c in zip(audios, clips)]
         for p in powers:
-            r = lipsync.score([gained(y, x, p) for y, x in zip(raw, audios)], clips)
+            r = lipsync.score([gained(y, rel, p) for y, rel in zip(raw, rels)], clips)
             rows[p][cond] = [r[k.name]["lag0"] for k in lipsync.CONTRASTS[:2]]
     audio, truth = capture()
     takes = [pipe.predict(audio, len(truth), seed=s) for s in range(a.seeds)]
+    rel = relative_loudness(audio, len(truth))
     for p in powers:
-        jaws = [gained(y, audio, p)[:, J] for y in takes]
+        jaws = [gained(y, rel, p)[:, J] for y in takes]
         rows[p]["r"] = float(np.mean([np.corrcoef(j, truth[:, J])[0, 1] for j in jaws]))
         rows[p]["mse"] = float(np.mean([np.mean((j - truth[:, J]) ** 2) for j in jaws]))
     if a.corpus is not None:
@@ -93,8 +100,10 @@ def main(argv=None) -> int:
         auds = [corpus.load_audio(r) for r in recs]
         pipe.settings.temperature = 0.0
         preds = [pipe.predict(x, len(g), seed=0) for x, g in zip(auds, gts)]
+        rels = [relative_loudness(x, len(g)) for x, g in zip(auds, gts)]
         for p in powers:
-            rows[p]["fbe"] = metrics.fbe([gained(y, x, p) for y, x in zip(preds, auds)], gts, list(DEFAULT_REGIONS.mouth))
+            rows[p]["fbe"] = metrics.fbe([gained(y, rel, p) for y, rel in zip(preds, rels)], gts,
+                                         list(DEFAULT_REGIONS.mouth))
     lines = [f"`python benchmarks/jaw_loudness_gain.py {' '.join(argv if argv is not None else sys.argv[1:])}`: "
              f"{platform.machine()}, {os.cpu_count()} cores, one torch thread, load average {os.getloadavg()[0]:.1f} "
              f"at the end; the shipped sampler ({pipe.settings.sampler} {pipe.settings.steps}).", "",

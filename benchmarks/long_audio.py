@@ -107,10 +107,9 @@ def main(argv=None) -> int:
     for r in rows:
         r["time_vs_linear"] = (r["seconds"] / r["audio_seconds"]) / (base["seconds"] / base["audio_seconds"])
         r["rss_growth_mb"] = r["peak_rss_mb"] - base["peak_rss_mb"]
-    from emodiffusion.pipeline_settings import PipelineSettings
+    from emodiffusion.pipeline_settings import read_settings
 
-    where = a.checkpoint / "pipeline.json"
-    own = PipelineSettings.from_json(json.loads(where.read_text()), str(where))
+    own = read_settings(a.checkpoint)
     result = {"steps": a.steps or own.steps, "sampler": a.sampler or own.sampler, "threads": a.threads,
               "spectrum_chunk": a.spectrum_chunk or "shipped", "checkpoint": str(a.checkpoint),
               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "rows": rows,

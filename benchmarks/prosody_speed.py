@@ -17,7 +17,6 @@ import argparse
 import os
 import platform
 import statistics
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -74,8 +73,8 @@ def main(argv=None) -> int:
              f"median of {a.runs} fresh processes, each timing its first call at that length.", "",
              f"| audio | spectra {prosody.SPECTRUM_CHUNK} frames at a time (shipped) | a whole block at once | "
              "same arrays |", "|---|---|---|---|"]
-    tmp = Path(tempfile.mkdtemp())
-    try:
+    with tempfile.TemporaryDirectory() as tmp_dir:
+        tmp = Path(tmp_dir)
         for secs in a.seconds:
             t_chunk, tr_chunk = timed(secs, prosody.SPECTRUM_CHUNK, a.runs, tmp / "chunked.npz")
             t_whole, tr_whole = timed(secs, 10 ** 9, a.runs, tmp / "whole.npz")
@@ -83,8 +82,6 @@ def main(argv=None) -> int:
             lines.append(f"| {secs:g} s | {t_chunk:.3f} s ({t_chunk / secs * 1000:.1f} ms per s) "
                          f"| {t_whole:.3f} s ({t_whole / secs * 1000:.1f} ms per s) | {'yes' if same else '**no**'} |")
             print(lines[-1], flush=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.1f}."]
     fileio.write_text(a.out, "\n".join(lines) + "\n", overwrite=True)
     print("\n".join(lines))

@@ -33,10 +33,10 @@ from emodiffusion import fileio, metrics
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 from emodiffusion.data.corpus import Corpus
 from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.schedulers import SAMPLERS
 from animate_speed import test_signal
 from eval_checkpoint import region_errors
 
-SAMPLERS = ("ddim", "dpmpp")
 SETTINGS = "ddim:50,ddim:20,ddim:10,ddim:5,ddim:3,ddim:2,ddim:1,dpmpp:20,dpmpp:10,dpmpp:5,dpmpp:3,dpmpp:2"
 REFERENCE = ("ddim", 50)
 KEYS = ["mouth_FBE", "upper_FBE", "EBE", "FDD"]

@@ -233,11 +233,11 @@ def main(argv=None) -> int:
         parts.append(lj_data(rendered, originals, cfg, False, a.reference))
         lj_val = lj_data(rendered, originals, cfg, True, a.reference)
     rng = np.random.default_rng(a.seed + 1)
+    train_ids = {r.id for r in corpus.split("train")}
+    train_tracks = {k: v for k, v in tracks.items() if k in train_ids}  # the tracks' order: the seeded draws
     for _ in range(a.shift_copies if a.f0_shift > 0 else 0):
         if not a.no_synth:
-            train_ids = {r.id for r in corpus.split("train")}
-            parts.append(synth_data(corpus, shifted({k: v for k, v in tracks.items() if k in train_ids}, rng, a.f0_shift),
-                                    cfg, "train", a.reference))
+            parts.append(synth_data(corpus, shifted(train_tracks, rng, a.f0_shift), cfg, "train", a.reference))
         if a.world_lj or a.no_synth:
             parts.append(lj_data(shifted(rendered, rng, a.f0_shift), originals, cfg, False, a.reference))
     X, Y, I = (np.concatenate([p[i] for p in parts]) for i in range(3))

@@ -135,7 +135,7 @@ def speech_envelope(audio: np.ndarray, hop: float, frames: int | None = None) ->
     audio = np.asarray(audio)
     n = frames if frames is not None else int(round(len(audio) / hop))
     half = int(round(hop))  # a window of two hops, centred on the frame time
-    centres = np.array([int(round(k * hop)) for k in range(n)], dtype=np.int64)
+    centres = np.rint(np.arange(n) * hop).astype(np.int64)  # round(k * hop), half to even as round() does
     out = np.zeros(n)
     full = (centres >= half) & (centres + half <= len(audio))  # windows inside the audio
     whole = np.flatnonzero(full)
