@@ -1,9 +1,10 @@
 """Does the first generation window differ in kind from the others? (issue 13, the first-window problem)
 
     .venv/bin/python benchmarks/first_window.py [--checkpoint DIR] [--emotions sad,auto] [--guidance 1,2,3]
-        [--seeds 4] [--clips LJ001-0003,jfk] [--shift] [--settings ddim:2,dpmpp:5]
+        [--seeds 4] [--clips LJ001-0003,jfk,lj-long] [--shift] [--settings ddim:2,dpmpp:5]
 
-For long real clips (../shared/data/real/speech: LJ001-0003, jfk.flac), each --emotion and
+For real clips (../shared/data/real/speech: LJ001-0003, jfk.flac, and ``lj-long``, the 32 LJ Speech
+clips end to end, 3.5 min of one voice), each --emotion and
 classifier-free guidance scale and seed: the upper-face mean of each window as the pipeline cut
 it, whether the first window's mean lies within the later windows' min-max, and whether the first
 window looks surprised (browOuterUp mean above 0.2, the later windows' mean being about 0.02).
@@ -36,6 +37,18 @@ from emodiffusion.pipeline import plan_windows  # noqa: E402
 
 SPEECH = ROOT.parent / "shared" / "data" / "real" / "speech"
 CLIPS = {"LJ001-0003": SPEECH / "ljspeech" / "LJ001-0003.wav", "jfk": SPEECH / "misc" / "jfk.flac"}
+LONG = "lj-long"  # the issue's "a test on a long clip": the 32 LJ Speech clips end to end (3.5 min, one voice)
+
+
+def clip_audio(name: str) -> np.ndarray:
+    if name == LONG:
+        clips = sorted((SPEECH / "ljspeech").glob("LJ*.wav"))
+        if not clips:
+            raise SystemExit(f"{SPEECH / 'ljspeech'}: no LJ Speech clips")
+        return np.concatenate([load_audio(c, SAMPLE_RATE) for c in clips])
+    if name not in CLIPS:
+        raise SystemExit(f"--clips: unknown clip {name!r} (known: {', '.join([*CLIPS, LONG])})")
+    return load_audio(CLIPS[name], SAMPLE_RATE)
 UPPER = list(DEFAULT_REGIONS.upper)
 BROW_OUTER = [MODEL_51.index("browOuterUpLeft"), MODEL_51.index("browOuterUpRight")]
 
@@ -75,7 +88,7 @@ def main(argv=None) -> int:
           "| browOuterUp first / later windows (mean over seeds) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for clip in a.clips.split(","):
-        audio = load_audio(CLIPS[clip], SAMPLE_RATE)
+        audio = clip_audio(clip)
         variants = [(clip, audio)]
         if a.shift:
             variants.append((clip + " with 2 s of its own speech in front",

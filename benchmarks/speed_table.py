@@ -71,6 +71,17 @@ def paper_size_pipeline(audio_attention: str = "joint") -> EmoDiffusionPipeline:
     return EmoDiffusionPipeline(model, PipelineSettings(window_frames=100, overlap_frames=25, steps=50))
 
 
+def real_speech(samples: int) -> np.ndarray | None:
+    """``samples`` of LJ001-0001 repeated (../shared), or None where the clip is absent."""
+    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "speech" / "ljspeech" / "LJ001-0001.wav"
+    if not path.is_file():
+        return None
+    from emodiffusion.audio.loading import load_audio
+
+    clip = load_audio(path, 16000)
+    return np.tile(clip, samples // len(clip) + 1)[:samples]
+
+
 def bf16(pipe, audio):
     with torch.autocast("cpu", dtype=torch.bfloat16):
         return pipe(audio, 16000, seed=0)
@@ -88,6 +99,10 @@ def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]]
         ("the same without reading the emotion (read_emotion=False; animate reads it to print it)",
          lambda: pipe(audio, 16000, seed=0, read_emotion=False)),
     ]
+    real = real_speech(len(audio))
+    if real is not None:
+        rows.append(("EmoDiffusion, default, on 10 s of real speech (LJ001-0001 repeated)",
+                     lambda: pipe(real, 16000, seed=0)))
     for name, folder in also:  # other trained pipelines, each at its own settings
         other = EmoDiffusionPipeline.from_pretrained(folder)
         o = other.settings

@@ -151,3 +151,53 @@ def test_the_reader_recipe_refuses_an_f0_shift_that_would_cancel_or_break(args, 
     with pytest.raises(SystemExit) as e:
         train_emotion_reader.main(["--corpus", "/no/such/corpus", *args])
     assert e.value.code == 2 and "--f0-shift" in capsys.readouterr().err
+
+
+def test_the_syllable_count_equals_its_frame_by_frame_definition():
+    """prosody._count_peaks visits only the contour's local maxima; it must count exactly what a
+    walk over every frame counts (plateaus, ties and empty windows included)."""
+    def walk(env, min_rise_db=3.0):
+        if len(env) < 3:
+            return 0
+        s = np.convolve(env, np.ones(5) / 5, mode="same")
+        peaks, low = 0, s[0]
+        for i in range(1, len(s) - 1):
+            low = min(low, s[i])
+            if s[i] >= s[i - 1] and s[i] > s[i + 1] and s[i] - low >= min_rise_db:
+                peaks, low = peaks + 1, s[i]
+        return peaks
+
+    rng = np.random.default_rng(0)
+    for k in range(600):
+        n = int(rng.integers(0, 300))
+        env = np.cumsum(rng.normal(0, rng.uniform(0.5, 4), n)) if k % 3 else np.round(rng.normal(0, 5, n))
+        assert prosody._count_peaks(env) == walk(env)
+
+
+def test_a_reader_saved_before_the_numpy_tracker_reads_with_praat(tmp_path):
+    """Readers trained on Praat's pitch have no "pitch" key in their sidecar: they must load as
+    pitch = "praat" (their features came from it), new ones as what they were saved with."""
+    import json
+
+    EmotionReader(ReaderConfig()).save(tmp_path / "new")
+    assert EmotionReader.load(tmp_path / "new").cfg.pitch == "autocorrelation"
+    EmotionReader(ReaderConfig(pitch="praat")).save(tmp_path / "old")
+    side = tmp_path / "old.json"
+    meta = json.loads(side.read_text())
+    del meta["config"]["pitch"]
+    side.write_text(json.dumps(meta))
+    assert EmotionReader.load(tmp_path / "old").cfg.pitch == "praat"
+    with pytest.raises(ValueError, match="pitch"):
+        ReaderConfig(pitch="yin").validate()
+
+
+def test_a_praat_reader_without_parselmouth_says_what_to_install(monkeypatch):
+    """Praat is an optional extra now: its absence must be an error naming the extra, not a
+    silent "no voice" (the reader's caller turns ProsodyError into no reading)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "parselmouth", None)
+    with pytest.raises(ImportError, match=r"emodiffusion\[praat\]"):
+        prosody.track(voice(200.0), SR, pitch="praat")
+    with pytest.raises(ValueError, match="pitch"):
+        prosody.track(voice(200.0), SR, pitch="yin")

@@ -59,3 +59,27 @@ def test_no_first_window_looks_surprised_on_long_real_speech(pipe, emotion, guid
     for upper, brow in runs:
         assert brow < 0.2, brow
         assert upper[0] <= 1.5 * max(later), (upper[0], max(later))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("emotion", ["sad", "auto"])
+def test_on_a_long_take_the_first_window_lies_within_the_later_windows(pipe, emotion):
+    """Issue 13's check as it names it, "a test on a long clip": the 32 LJ Speech clips end to end
+    (3.5 min, one voice, about 100 windows). With the emotion given or read, each seed's first
+    window's upper-face mean lies within the later windows' min-max (benchmarks/first_window.py
+    --clips lj-long: 6 of 6 seeds, and their mean). A first window of another kind (the surprised
+    pose triples the upper-face mean) would stand outside that range."""
+    import torch
+
+    clips = sorted(LONG_CLIP.parent.glob("LJ*.wav"))
+    assert len(clips) >= 20
+    from emodiffusion.audio.loading import SAMPLE_RATE, load_audio
+
+    take = np.concatenate([load_audio(c, SAMPLE_RATE) for c in clips])
+    torch.set_num_threads(1)
+    for seed in SEEDS:
+        v = pipe(take, SAMPLE_RATE, seed=seed, emotion=emotion).values
+        wins = plan_windows(len(v), pipe.settings.window_frames, pipe.settings.overlap_frames)
+        upper = [float(v[w.start:w.stop][:, list(DEFAULT_REGIONS.upper)].mean()) for w in wins]
+        assert len(upper) > 50
+        assert min(upper[1:]) <= upper[0] <= max(upper[1:]), (seed, upper[0], min(upper[1:]), max(upper[1:]))

@@ -1,6 +1,6 @@
 """Train and measure the emotion reader (emodiffusion/models/emotion_reader.py); seeded, one thread.
 
-    python tools/train_emotion_reader.py --corpus /work/synth2000 [--mode normalised] [--world-lj]
+    python tools/train_emotion_reader.py --corpus /work/synth2000 [--mode normalised] [--pitch praat] [--world-lj]
         [--reference] [--f0-shift 6 --shift-copies 2] [--save emodiffusion/weights/default/emotion_reader]
         [--cache /tmp/emotion-reader-cache]
 
@@ -45,14 +45,14 @@ LJ_HELD_OUT = {f"LJ001-00{i}" for i in range(25, 33)}
 FPS = 25.0
 
 
-def _tracks(cache: Path, name: str, items):
-    """{key: ProsodyTrack} for (key, audio-thunk) items, cached as one npz (no pickle)."""
-    path = cache / f"{name}.npz"
+def _tracks(cache: Path, name: str, items, pitch: str):
+    """{key: ProsodyTrack} for (key, audio-thunk) items, cached as one npz per pitch tracker (no pickle)."""
+    path = cache / f"{name}_{pitch}.npz"
     if path.is_file():
         z = np.load(path, allow_pickle=False)
         keys = sorted({k.rsplit("/", 1)[0] for k in z.files})
         return {k: prosody.ProsodyTrack(z[f"{k}/f0"], z[f"{k}/energy"], z[f"{k}/tilt"]) for k in keys}
-    out = {k: prosody.track(thunk(), SAMPLE_RATE) for k, thunk in items}
+    out = {k: prosody.track(thunk(), SAMPLE_RATE, pitch=pitch) for k, thunk in items}
     cache.mkdir(parents=True, exist_ok=True)
     arrays = {f"{k}/{f}": getattr(tr, f) for k, tr in out.items() for f in ("f0", "energy", "tilt")}
     np.savez(path.with_suffix(".tmp.npz"), **arrays)
@@ -100,26 +100,35 @@ def synth_data(corpus, tracks, cfg, split, use_reference):
     return np.array(X, np.float32), np.array(Y), np.array(I, np.float32), np.array(clip)
 
 
-def world_lj(cache: Path, seed: int):
-    """{(clip, emotion): track} of WORLD renditions, and {clip: track} of the originals."""
+def world_lj(cache: Path, seed: int, pitch: str):
+    """{(clip, emotion): track} of WORLD renditions, and {clip: track} of the originals. The
+    renditions' audio is cached too (float32 npz), so another pitch tracker needs no WORLD run."""
     from emodiffusion.data.world_prosody import WorldAnalysis
 
     clips = sorted(p.stem for p in LJ_DIR.glob("LJ*.wav"))
     if not clips:
         raise SystemExit(f"{LJ_DIR}: no LJ Speech clips (needed by --world-lj)")
     audio = {c: load_audio(LJ_DIR / f"{c}.wav", SAMPLE_RATE) for c in clips}
-    originals = _tracks(cache, "lj_original", [(c, lambda c=c: audio[c]) for c in clips])
-    path = cache / f"lj_world_seed{seed}.npz"
+    originals = _tracks(cache, "lj_original", [(c, lambda c=c: audio[c]) for c in clips], pitch)
+    path = cache / f"lj_world_seed{seed}_{pitch}.npz"
+    wav_path = cache / f"lj_world_seed{seed}_audio.npz"
     items = []
     if not path.is_file():
-        rng = np.random.default_rng(seed)
-        for j, c in enumerate(clips):
-            wa = WorldAnalysis(audio[c], SAMPLE_RATE)
-            for k, e in enumerate(EMOTIONS):
-                inten = (0.5, 1.0)[(j + k) % 2]
-                y = wa.render(e, inten, rng)
-                items.append((f"{c}|{e}|{inten}", lambda y=y: y))
-    rendered = _tracks(cache, f"lj_world_seed{seed}", items)
+        if not wav_path.is_file():
+            rng = np.random.default_rng(seed)
+            for j, c in enumerate(clips):
+                wa = WorldAnalysis(audio[c], SAMPLE_RATE)
+                for k, e in enumerate(EMOTIONS):
+                    inten = (0.5, 1.0)[(j + k) % 2]
+                    y = wa.render(e, inten, rng)
+                    items.append((f"{c}|{e}|{inten}", lambda y=y: y))
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = wav_path.with_suffix(".tmp.npz")
+            np.savez(tmp, **{k: np.asarray(f(), np.float32) for k, f in items})
+            tmp.replace(wav_path)
+        z = np.load(wav_path, allow_pickle=False)  # every tracker reads the same (saved) samples
+        items = [(k, lambda k=k: z[k]) for k in z.files]
+    rendered = _tracks(cache, f"lj_world_seed{seed}", items, pitch)
     return rendered, originals
 
 
@@ -196,6 +205,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--corpus", required=True, help="the synthetic corpus (train and test splits)")
     ap.add_argument("--mode", default="normalised", choices=prosody.MODES)
+    ap.add_argument("--pitch", default="autocorrelation", choices=prosody.PITCH_TRACKERS,
+                    help="the F0 tracker (prosody.PITCH_TRACKERS; praat needs praat-parselmouth)")
     ap.add_argument("--world-lj", action="store_true", help="add WORLD renditions of the LJ Speech clips")
     ap.add_argument("--no-synth", action="store_true", help="train on the WORLD clips only")
     ap.add_argument("--reference", action="store_true", help="levels re a neutral clip of the same voice")
@@ -218,18 +229,19 @@ def main(argv=None) -> int:
         ap.error("--f0-shift: only with --mode absolute and without --reference")
     torch.set_num_threads(1)
     t0 = time.time()
-    cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth)
-    cfg.validate("--mode/--smooth")
+    cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth, pitch=a.pitch)
+    cfg.validate("--mode/--smooth/--pitch")
     cache = Path(a.cache)
     corpus = Corpus(a.corpus)
     recs = [r for s in ("train", "test") for r in corpus.split(s)]
-    tracks = _tracks(cache, "synth_" + Path(a.corpus).name, [(r.id, lambda r=r: corpus.load_audio(r)) for r in recs])
+    tracks = _tracks(cache, "synth_" + Path(a.corpus).name, [(r.id, lambda r=r: corpus.load_audio(r)) for r in recs],
+                     a.pitch)
     parts = []
     if not a.no_synth:
         parts.append(synth_data(corpus, tracks, cfg, "train", a.reference))
     lj_val = None
     if a.world_lj or a.no_synth:
-        rendered, originals = world_lj(cache, a.seed)
+        rendered, originals = world_lj(cache, a.seed, a.pitch)
         parts.append(lj_data(rendered, originals, cfg, False, a.reference))
         lj_val = lj_data(rendered, originals, cfg, True, a.reference)
     rng = np.random.default_rng(a.seed + 1)

@@ -1,11 +1,16 @@
 """Prosodic features of speech for reading its emotion: pitch, energy, rate, spectral tilt.
 
-    audio (16 kHz mono) --praat-parselmouth--> F0 every 10 ms (0 where unvoiced)
+    audio (16 kHz mono) --pitch tracker--> F0 every 10 ms (0 where unvoiced)
                         --short-time spectra--> energy (dB) and spectral tilt every 10 ms
       -> ``ProsodyTrack``; ``SpeakerStats`` of the take (or of a reference clip of the same voice)
       -> ``window_features``: one vector per window
 
-Two feature sets (``MODES``):
+Two pitch trackers (``PITCH_TRACKERS``), the same method: ``"autocorrelation"`` (audio/pitch.py,
+numpy, MIT like the project, the default) and ``"praat"`` (Praat's "To Pitch (ac)" through
+praat-parselmouth, GPL-3, the optional ``praat`` extra; the readers trained before the numpy
+tracker existed use it). A reader records the tracker it was trained with.
+
+Three feature sets (``MODES``):
 - ``"absolute"``: F0 in semitones re 100 Hz, energy in dB re full scale. The speaker dominates
   these (a female voice sits ~10 semitones above a male one), so they transfer badly.
 - ``"normalised"``: every level is taken relative to the speaker: F0 in semitones re the
@@ -22,6 +27,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.fft import rfft
 
 HOP_S = 0.01                 # the tracks' time step
 PITCH_FLOOR_HZ = 60.0
@@ -30,6 +37,7 @@ TILT_SPLIT_HZ = 1000.0       # tilt: energy above vs below (eGeMAPS' alpha ratio
 TILT_TOP_HZ = 5000.0
 SILENCE_DB = 35.0            # frames this far below the take's loudest are pauses
 MODES = ("absolute", "normalised", "hybrid")
+PITCH_TRACKERS = ("autocorrelation", "praat")
 TRACK_BLOCK_S = 120.0        # longer audio is tracked in blocks of this length (flat memory)
 GRID_TOLERANCE_S = 1e-6     # Praat's frame times this close to a track time count as at it
 TRACK_MARGIN_S = 2.0         # audio each block's pitch tracker sees beyond the block, either side
@@ -71,7 +79,8 @@ def _semitones(hz: np.ndarray) -> np.ndarray:
     return 12.0 * np.log2(np.maximum(hz, 1e-6) / 100.0)
 
 
-def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S) -> ProsodyTrack:
+def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S,
+          pitch: str = "autocorrelation") -> ProsodyTrack:
     """F0, energy and tilt every 10 ms of a mono float signal.
 
     Audio longer than ``block_s`` is tracked ``block_s`` at a time, so memory stays flat in its
@@ -80,7 +89,9 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
     (its path, its frame grid, its thresholds relative to the sound's peak), so each block's
     pitch sees ``TRACK_MARGIN_S`` of audio either side, the take's peak and the take's grid
     (``_track_frames``): the track equals the whole take's, except that a take of a whole number
-    of hops may have its pitch read half a hop apart (tests/test_emotion_reader.py).
+    of hops may have its pitch read half a hop apart (tests/test_emotion_reader.py). The
+    autocorrelation tracker reads each frame at its own time, so only its path (which can reach
+    past a block's margin in principle) can differ.
     """
     audio = np.asarray(audio)
     if audio.ndim != 1:
@@ -89,10 +100,18 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
         raise ProsodyError(f"prosody needs at least 0.1 s of audio, got {len(audio) / sample_rate:.3f} s")
     if not block_s > 0:
         raise ValueError(f"block_s must be > 0, got {block_s}")
+    if pitch not in PITCH_TRACKERS:
+        raise ValueError(f"pitch: must be one of {', '.join(PITCH_TRACKERS)}, got {pitch!r}")
     n = int(len(audio) / (HOP_S * sample_rate))
     per_block = max(1, int(round(block_s / HOP_S)))
-    peak = None if per_block >= n else _global_peak(audio)
-    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak) for a in range(0, n, per_block)]
+    if pitch == "praat":
+        peak = None if per_block >= n else _global_peak(audio)
+        f0_of = _praat_f0
+    else:
+        peak = _global_peak(audio)  # one take, one voicing threshold, however it is split
+        f0_of = _autocorrelation_f0
+    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak, f0_of=f0_of)
+             for a in range(0, n, per_block)]
     f0, energy, tilt = (np.concatenate(x) for x in zip(*parts))
     return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
 
@@ -103,10 +122,32 @@ def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> float:
     return max(float(np.max(np.abs(audio[i:i + chunk].astype(np.float64) - mean))) for i in range(0, len(audio), chunk))
 
 
-def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: float | None):
-    """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * HOP_S).
-    ``peak``: None for the whole take in one piece; else the take's peak from _global_peak."""
-    import parselmouth
+def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: float | None, f0_of):
+    """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * HOP_S)."""
+    energy, tilt = zip(*(_spectral_frames(audio, sample_rate, c, min(b, c + SPECTRUM_CHUNK))
+                         for c in range(a, b, SPECTRUM_CHUNK)))
+    return f0_of(audio, sample_rate, a, b, peak), np.concatenate(energy), np.concatenate(tilt)
+
+
+def _autocorrelation_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float) -> np.ndarray:
+    """audio/pitch.py's F0 at frames [a, b), from the block and TRACK_MARGIN_S either side."""
+    from emodiffusion.audio.pitch import track_f0
+
+    hop = int(HOP_S * sample_rate)
+    margin = int(TRACK_MARGIN_S * sample_rate)
+    lo, hi = max(0, a * hop - margin), min(len(audio), b * hop + margin)
+    times = (np.arange(a, b) + 0.5) * HOP_S - lo / sample_rate
+    return track_f0(audio[lo:hi], sample_rate, times, floor=PITCH_FLOOR_HZ, ceiling=PITCH_CEILING_HZ, peak=peak)
+
+
+def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float | None) -> np.ndarray:
+    """Praat's F0 at frames [a, b). ``peak``: None for the whole take in one piece; else the
+    take's peak from _global_peak."""
+    try:
+        import parselmouth
+    except ImportError:  # not ProsodyError: the reader's caller must not take it for "no voice"
+        raise ImportError("this reader was trained with Praat's pitch tracker (pitch = 'praat'), which needs "
+                           "praat-parselmouth: pip install 'emodiffusion[praat]'") from None
 
     hop = int(HOP_S * sample_rate)
     times = (np.arange(a, b) + 0.5) * HOP_S
@@ -133,10 +174,7 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
     # block's offset changes: times within 1 us of a frame take that frame.
     near = (np.clip(np.searchsorted(xs, times - GRID_TOLERANCE_S), 0, len(xs) - 1) if len(xs)
             else np.zeros(b - a, int))
-    f0 = hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
-    energy, tilt = zip(*(_spectral_frames(audio, sample_rate, c, min(b, c + SPECTRUM_CHUNK))
-                         for c in range(a, b, SPECTRUM_CHUNK)))
-    return f0, np.concatenate(energy), np.concatenate(tilt)
+    return hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
 
 
 def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
@@ -149,13 +187,14 @@ def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
     win = int(0.025 * sample_rate)
     first = a * hop + hop // 2 - win // 2
     last = (b - 1) * hop + hop // 2 - win // 2 + win
-    seg = np.zeros(last - first, dtype=np.float64)
+    seg = np.zeros(last - first, dtype=np.float32)
     s0, s1 = max(0, first), min(len(audio), last)
     if s1 > s0:
         seg[s0 - first:s1 - first] = audio[s0:s1]
-    idx = np.arange(b - a)[:, None] * hop + np.arange(win)[None, :]
-    frames = seg[idx] * np.hanning(win)[None, :]
-    power = np.abs(np.fft.rfft(frames, n=512, axis=1)) ** 2
+    # float32 FFTs (scipy's; half numpy's float64 time): levels in dB need no more digits
+    frames = sliding_window_view(seg, win)[::hop][:b - a] * np.hanning(win).astype(np.float32)
+    spec = rfft(frames, 512, axis=1)
+    power = (spec.real ** 2 + spec.imag ** 2).astype(np.float64)
     freqs = np.fft.rfftfreq(512, 1.0 / sample_rate)
     low = power[:, (freqs > 50) & (freqs < TILT_SPLIT_HZ)].sum(1)
     high = power[:, (freqs >= TILT_SPLIT_HZ) & (freqs < min(TILT_TOP_HZ, sample_rate / 2))].sum(1)
@@ -185,16 +224,24 @@ class SpeakerStats:
 
 
 def _count_peaks(env: np.ndarray, min_rise_db: float = 3.0) -> int:
-    """Local maxima of a smoothed energy contour that stand min_rise_db above the dip before them."""
+    """Local maxima of a smoothed energy contour that stand min_rise_db above the dip before them
+    (the dip: the lowest point since the last counted peak, or since the start)."""
     if len(env) < 3:
         return 0
     smooth = np.convolve(env, np.ones(5) / 5, mode="same")
+    inner = smooth[1:-1]
+    maxima = np.flatnonzero((inner >= smooth[:-2]) & (inner > smooth[2:])) + 1
+    if len(maxima) == 0:
+        return 0
+    # the lowest point of smooth[1..m] up to each maximum m, segment by segment: only the maxima
+    # need a Python step (a few per window, not every 10 ms frame)
+    seg_min = np.minimum.reduceat(smooth[1:maxima[-1] + 1], np.concatenate([[0], maxima[:-1]]))
     peaks, low = 0, smooth[0]
-    for i in range(1, len(smooth) - 1):
-        low = min(low, smooth[i])
-        if smooth[i] >= smooth[i - 1] and smooth[i] > smooth[i + 1] and smooth[i] - low >= min_rise_db:
+    for m, lowest in zip(maxima.tolist(), seg_min.tolist()):
+        low = min(low, lowest)
+        if smooth[m] - low >= min_rise_db:
             peaks += 1
-            low = smooth[i]
+            low = smooth[m]
     return peaks
 
 

@@ -36,12 +36,15 @@ class ReaderConfig:
     hop_s: float = 0.5
     hidden: int = 32
     smooth_windows: int = 3    # moving average over this many windows (odd; 1 = none)
+    pitch: str = "autocorrelation"  # prosody.PITCH_TRACKERS (readers saved without it used "praat")
 
     def validate(self, where: str = "ReaderConfig") -> None:
         if self.mode not in prosody.MODES:
             raise ValueError(f"{where}.mode: must be one of {', '.join(prosody.MODES)}, got {self.mode!r}")
         if not (self.window_s > 0 and 0 < self.hop_s <= self.window_s):
             raise ValueError(f"{where}: need window_s > 0 and 0 < hop_s <= window_s")
+        if self.pitch not in prosody.PITCH_TRACKERS:
+            raise ValueError(f"{where}.pitch: must be one of {', '.join(prosody.PITCH_TRACKERS)}, got {self.pitch!r}")
         if self.smooth_windows < 1 or self.smooth_windows % 2 == 0:
             raise ValueError(f"{where}.smooth_windows: must be an odd number >= 1, got {self.smooth_windows}")
 
@@ -49,16 +52,18 @@ class ReaderConfig:
 def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
                   reference: prosody.SpeakerStats | None = None, where: str = "audio"):
     """(window (start, stop) list, features [N, F]) of one take."""
-    tr = prosody.track(audio, sample_rate)
+    tr = prosody.track(audio, sample_rate, pitch=cfg.pitch)
     take = prosody.SpeakerStats.of(tr, where)
     wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
     x = np.stack([prosody.window_features(tr, a, b, mode=cfg.mode, speaker=reference, take=take) for a, b in wins])
     return wins, x.astype(np.float32)
 
 
-def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference") -> prosody.SpeakerStats:
-    """A neutral clip of the same voice -> the levels the normalised features are taken against."""
-    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate), where)
+def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference", *,
+                    pitch: str = "autocorrelation") -> prosody.SpeakerStats:
+    """A neutral clip of the same voice -> the levels the normalised features are taken against
+    (``pitch``: the reader's tracker, so the levels are on the reader's scale)."""
+    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate, pitch=pitch), where)
 
 
 def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: int, *, reference=None,
@@ -67,7 +72,8 @@ def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: i
     rate); None without a reader or without voiced speech to read."""
     if reader is None:
         return None
-    ref = None if reference is None else reference_stats(reference, sample_rate, where=f"{where}: reference")
+    ref = None if reference is None else reference_stats(reference, sample_rate, where=f"{where}: reference",
+                                                            pitch=reader.cfg.pitch)
     try:
         return reader.read(audio, sample_rate, reference=ref, where=where)
     except prosody.ProsodyError:
@@ -130,8 +136,10 @@ class EmotionReader(nn.Module):
         from emodiffusion.checkpoint import CheckpointError, load_module, read_sidecar
 
         meta = read_sidecar(path, kind=KIND)
+        # readers saved before the numpy tracker have no "pitch" key: they were trained on Praat's
+        config = {"pitch": "praat", **meta["config"]} if isinstance(meta.get("config"), dict) else meta.get("config")
         try:
-            cfg = ReaderConfig(**meta["config"])
+            cfg = ReaderConfig(**config)
         except TypeError as exc:
             raise CheckpointError(f"{path}: field 'config' does not fit ReaderConfig ({exc})") from None
         model = cls(cfg)
