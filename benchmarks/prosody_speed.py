@@ -40,7 +40,7 @@ from animate_speed import test_signal
 secs, chunk = float(sys.argv[1]), int(sys.argv[2])
 prosody.SPECTRUM_CHUNK = chunk
 audio = np.tile(test_signal(10.0), int(np.ceil(secs / 10.0)))[: int(secs * 16000)]
-prosody.track(audio[:32000], 16000)  # warm-up: imports, Praat
+prosody.track(audio[:32000], 16000)  # warm-up: imports, FFT plans
 t = time.perf_counter()
 tr = prosody.track(audio, 16000)
 took = time.perf_counter() - t

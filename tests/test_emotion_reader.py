@@ -1,5 +1,7 @@
 """Prosodic features (speaker-normalised or absolute) and the emotion reader: shapes, invariances, files."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -99,12 +101,19 @@ def test_summary_line_names_each_stretch():
         EmotionTrack(tr.times, p[:3], tr.intensity)
 
 
-def test_long_audio_is_tracked_in_blocks_with_the_whole_takes_values():
+def _tracker(pitch):
+    if pitch == "praat":
+        pytest.importorskip("parselmouth")
+    return pitch
+
+
+@pytest.mark.parametrize("pitch", prosody.PITCH_TRACKERS)
+def test_long_audio_is_tracked_in_blocks_with_the_whole_takes_values(pitch):
     """Blocks keep memory flat for long takes: energy and tilt are per frame, so equal; the pitch
     of each block sees a margin and the take's peak, so its frames equal the whole take's."""
     x = voice(180.0, seconds=9.0123)
     x[SR:SR + 400] *= 4.0   # a loud spot in the first block: the other blocks' voicing thresholds follow it
-    whole, blocked = prosody.track(x, SR), prosody.track(x, SR, block_s=2.0)
+    whole, blocked = (prosody.track(x, SR, pitch=_tracker(pitch), block_s=b) for b in (prosody.TRACK_BLOCK_S, 2.0))
     assert len(blocked.f0) == len(whole.f0) == int(9.0123 / prosody.HOP_S)
     assert np.array_equal(blocked.energy, whole.energy) and np.array_equal(blocked.tilt, whole.tilt)
     assert np.array_equal(blocked.f0, whole.f0)
@@ -112,12 +121,28 @@ def test_long_audio_is_tracked_in_blocks_with_the_whole_takes_values():
         prosody.track(x, SR, block_s=0.0)
 
 
+LJ = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "speech" / "ljspeech"
+
+
+@pytest.mark.skipif(not LJ.is_dir(), reason="needs ../shared/data/real (the LJ Speech clips)")
+def test_block_edges_in_real_speech_leave_the_track_as_it_is():
+    """The numpy tracker's path runs over the block's margins too, so a block edge inside a voiced
+    stretch does not cut it: the 32 LJ clips end to end, in 7-s blocks, give the whole take's
+    frames (with the path cut at each block's own edge, 3 of 22,174 frames differed)."""
+    from emodiffusion.audio.loading import load_audio
+
+    x = np.concatenate([load_audio(p, SR) for p in sorted(LJ.glob("LJ*.wav"))])
+    assert np.array_equal(prosody.track(x, SR, block_s=7.0).f0, prosody.track(x, SR).f0)
+
+
 def test_blocks_of_a_take_on_the_hop_grid_differ_by_at_most_half_a_hop():
-    """A take of a whole number of hops: Praat's frames may fall half a hop (5 ms) from the
-    block's, so pitch is read 5 ms apart there: near-equal values, voicing edges moved a frame."""
+    """Praat's tracker on a take of a whole number of hops: Praat's frames may fall half a hop
+    (5 ms) from the block's, so pitch is read 5 ms apart there: near-equal values, voicing edges
+    moved a frame. The numpy tracker reads each frame at its own time: equal."""
     x = voice(180.0, seconds=9.0)
     x[SR:SR + 400] *= 4.0
-    whole, blocked = prosody.track(x, SR), prosody.track(x, SR, block_s=2.0)
+    assert np.array_equal(prosody.track(x, SR, block_s=2.0).f0, prosody.track(x, SR).f0)
+    whole, blocked = (prosody.track(x, SR, pitch=_tracker("praat"), block_s=b) for b in (prosody.TRACK_BLOCK_S, 2.0))
     assert np.array_equal(blocked.energy, whole.energy)
     assert np.mean((blocked.f0 > 0) == (whole.f0 > 0)) >= 0.95
     both = (blocked.f0 > 0) & (whole.f0 > 0)
@@ -201,3 +226,22 @@ def test_a_praat_reader_without_parselmouth_says_what_to_install(monkeypatch):
         prosody.track(voice(200.0), SR, pitch="praat")
     with pytest.raises(ValueError, match="pitch"):
         prosody.track(voice(200.0), SR, pitch="yin")
+
+
+def test_a_reader_file_with_a_bad_or_unusable_config_is_refused_by_name(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+    import re
+
+    EmotionReader(ReaderConfig(pitch="praat")).save(tmp_path / "r")
+    side = tmp_path / "r.json"
+    meta = json.loads(side.read_text())
+    for bad in ({**meta["config"], "pitch": "yin"}, None):
+        side.write_text(json.dumps({**meta, "config": bad}))
+        with pytest.raises(CheckpointError, match=re.escape(f"{tmp_path / 'r'}: field 'config'")):
+            EmotionReader.load(tmp_path / "r")
+    side.write_text(json.dumps(meta))
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "parselmouth" else real(name, *a))
+    with pytest.raises(CheckpointError, match=r"emodiffusion\[praat\]"):
+        EmotionReader.load(tmp_path / "r")

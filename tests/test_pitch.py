@@ -110,6 +110,30 @@ def test_the_pruned_path_is_the_plain_viterbi_path(seed):
     assert np.array_equal(pitch._cheapest_path(freq, strength), plain_viterbi(freq, strength))
 
 
+def test_the_pruning_margin_is_exactly_two_voicing_changes():
+    """Three frames voiced at one F0, the middle one's unvoiced candidate stronger by a margin
+    between one and two voicing changes: staying voiced is cheaper (no change costs), so a pruning
+    margin below 2 x VOICED_UNVOICED_COST would wrongly force the middle frame unvoiced."""
+    for gap in (1.1, 1.5, 1.9):
+        freq = np.array([[0.0, 200.0]] * 3)
+        strength = np.array([[0.2, 0.8], [0.8 + gap * pitch.VOICED_UNVOICED_COST, 0.8], [0.2, 0.8]])
+        assert list(pitch._cheapest_path(freq, strength)) == list(plain_viterbi(freq, strength)) == [1, 1, 1]
+    freq = np.array([[0.0, 200.0]] * 3)
+    strength = np.array([[0.2, 0.8], [0.8 + 2.1 * pitch.VOICED_UNVOICED_COST, 0.8], [0.2, 0.8]])
+    assert list(pitch._cheapest_path(freq, strength)) == list(plain_viterbi(freq, strength)) == [1, 0, 1]
+
+
+def test_the_quiet_bound_is_where_unvoiced_wins_whatever_the_autocorrelation():
+    """_quiet_peak: below it the unvoiced strength beats the strongest voiced candidate (r = 1
+    plus the octave bonus at the ceiling) by more than two voicing changes (so skipping the frame's FFTs changes nothing); just above the
+    bound without its 1 % safety, it no longer does."""
+    q = pitch._quiet_peak(60.0, 600.0)
+    need = 1.0 + pitch.OCTAVE_COST * np.log2(600.0 / 60.0) + 2 * pitch.VOICED_UNVOICED_COST
+    assert pitch._unvoiced_strength(np.array(q)) > need
+    assert pitch._unvoiced_strength(np.array(q / 0.99)) == pytest.approx(need, abs=1e-9)
+    assert pitch._unvoiced_strength(np.array(1.01 * q / 0.99)) < need
+
+
 def test_a_bad_range_is_refused_by_name():
     with pytest.raises(ValueError, match="floor"):
         pitch.track_f0(tone(100.0), SR, np.array([0.5]), floor=600.0, ceiling=60.0)
@@ -143,6 +167,10 @@ def test_skipping_the_quiet_frames_changes_no_decision(monkeypatch):
     x = tone(140.0 * 2 ** (np.sin(2 * np.pi * 0.5 * t) / 6), seconds=3.0) * fade
     x = x + 0.002 * np.random.default_rng(2).standard_normal(len(x))
     _, skipping = track(x)
+    times = (np.arange(int(len(x) / SR / 0.01)) + 0.5) * 0.01
+    _, local_peak = pitch._autocorrelation(x, np.rint(times * SR - 400).astype(int), 800, 60.0)
+    quiet = pitch._quiet_peak(60.0, 600.0) * float(np.max(np.abs(x - x.mean())))
+    assert 50 < np.sum(local_peak < quiet) < len(times)   # frames are skipped, not all
     monkeypatch.setattr(pitch, "_quiet_peak", lambda floor, ceiling: 0.0)
     _, every = track(x)
     assert np.array_equal(skipping > 0, every > 0)
@@ -155,7 +183,11 @@ def test_frames_taken_in_chunks_give_the_whole_takes_track(monkeypatch):
     change or be lost at a chunk's edge."""
     t = np.arange(2 * SR) / SR
     x = tone(120.0 * 2 ** (np.sin(2 * np.pi * 0.8 * t) / 4), seconds=2.0) * (np.sin(2 * np.pi * 1.5 * t) > -0.3)
-    _, whole = track(x)
-    monkeypatch.setattr(pitch, "FRAME_CHUNK", 7)
-    _, chunked = track(x)
-    assert len(chunked) == len(whole) and np.array_equal(chunked, whole)
+    for floor in (60.0, 90.0):   # 90 Hz: an odd window length (533), whose frames start at .5 samples
+        times = (np.arange(199) + 0.5) * 0.01
+        whole = pitch.track_f0(x, SR, times, floor=floor, ceiling=600.0)
+        monkeypatch.setattr(pitch, "FRAME_CHUNK", 7)
+        chunked = pitch.track_f0(x, SR, times, floor=floor, ceiling=600.0)
+        monkeypatch.setattr(pitch, "FRAME_CHUNK", 1000)
+        assert len(chunked) == len(whole) and np.array_equal(chunked, whole)
+        assert np.array_equal(pitch.track_f0(x, SR, times[::-1], floor=floor, ceiling=600.0), whole[::-1])

@@ -20,7 +20,7 @@ five with a known arousal, and what is read for disgust. Prints one markdown tab
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -45,9 +45,17 @@ LJ_HELD_OUT = {f"LJ001-00{i}" for i in range(25, 33)}
 FPS = 25.0
 
 
+def _cache_path(cache: Path, name: str, pitch: str) -> Path:
+    """The tracks' cache file: per pitch tracker, and per version of the project's (a changed
+    tracker gives new tracks)."""
+    from emodiffusion.audio.pitch import VERSION
+
+    return cache / f"{name}_{pitch}{VERSION if pitch == 'autocorrelation' else ''}.npz"
+
+
 def _tracks(cache: Path, name: str, items, pitch: str):
     """{key: ProsodyTrack} for (key, audio-thunk) items, cached as one npz per pitch tracker (no pickle)."""
-    path = cache / f"{name}_{pitch}.npz"
+    path = _cache_path(cache, name, pitch)
     if path.is_file():
         z = np.load(path, allow_pickle=False)
         keys = sorted({k.rsplit("/", 1)[0] for k in z.files})
@@ -55,8 +63,9 @@ def _tracks(cache: Path, name: str, items, pitch: str):
     out = {k: prosody.track(thunk(), SAMPLE_RATE, pitch=pitch) for k, thunk in items}
     cache.mkdir(parents=True, exist_ok=True)
     arrays = {f"{k}/{f}": getattr(tr, f) for k, tr in out.items() for f in ("f0", "energy", "tilt")}
-    np.savez(path.with_suffix(".tmp.npz"), **arrays)
-    path.with_suffix(".tmp.npz").replace(path)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # runs side by side write their own
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
     return out
 
 
@@ -110,10 +119,9 @@ def world_lj(cache: Path, seed: int, pitch: str):
         raise SystemExit(f"{LJ_DIR}: no LJ Speech clips (needed by --world-lj)")
     audio = {c: load_audio(LJ_DIR / f"{c}.wav", SAMPLE_RATE) for c in clips}
     originals = _tracks(cache, "lj_original", [(c, lambda c=c: audio[c]) for c in clips], pitch)
-    path = cache / f"lj_world_seed{seed}_{pitch}.npz"
     wav_path = cache / f"lj_world_seed{seed}_audio.npz"
     items = []
-    if not path.is_file():
+    if not _cache_path(cache, f"lj_world_seed{seed}", pitch).is_file():
         if not wav_path.is_file():
             rng = np.random.default_rng(seed)
             for j, c in enumerate(clips):
@@ -123,7 +131,7 @@ def world_lj(cache: Path, seed: int, pitch: str):
                     y = wa.render(e, inten, rng)
                     items.append((f"{c}|{e}|{inten}", lambda y=y: y))
             cache.mkdir(parents=True, exist_ok=True)
-            tmp = wav_path.with_suffix(".tmp.npz")
+            tmp = wav_path.with_suffix(f".{os.getpid()}.tmp.npz")
             np.savez(tmp, **{k: np.asarray(f(), np.float32) for k, f in items})
             tmp.replace(wav_path)
         z = np.load(wav_path, allow_pickle=False)  # every tracker reads the same (saved) samples

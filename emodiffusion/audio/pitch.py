@@ -24,6 +24,7 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.signal import resample_poly
 
+VERSION = 1                  # bump when a change moves the tracks (the reader's training caches key on it)
 RATE = 16000                 # Hz the tracker works at. Not lower: at 8 kHz a fricative's remaining
                              # band looks periodic (false voiced islands: the F0 spread of a
                              # window follows Praat's at r = 0.68, at 16 kHz 0.97), and a 550 Hz
@@ -33,7 +34,7 @@ CANDIDATES = 4               # voiced candidates kept per frame
 FRAME_CHUNK = 1000           # frames whose spectra are taken at once (10 s; a 2-min block at once is ~200 MB)
 SILENCE_THRESHOLD = 0.03     # frame peak / sound peak below this: silent (Praat's defaults below)
 VOICING_THRESHOLD = 0.45
-OCTAVE_COST = 0.01           # per octave, favours the higher of two equally strong candidates
+OCTAVE_COST = 0.01           # per octave above the floor: the higher of two equal candidates wins
 OCTAVE_JUMP_COST = 0.35      # per octave of change between adjacent frames
 VOICED_UNVOICED_COST = 0.14
 
@@ -47,6 +48,9 @@ def track_f0(audio: np.ndarray, sample_rate: int, times: np.ndarray, *, floor: f
         raise ValueError(f"need 0 < floor < ceiling < {RATE / 2:g} Hz, got floor {floor}, ceiling {ceiling}")
     times = np.asarray(times, dtype=np.float64)
     x = np.asarray(audio, dtype=np.float64)
+    if x.ndim != 1 or times.ndim != 1:
+        raise ValueError(f"track_f0 needs mono audio [samples] and times [frames], got shapes "
+                         f"{list(x.shape)} and {list(times.shape)}")
     if sample_rate != RATE:
         g = gcd(int(RATE), int(sample_rate))
         x = resample_poly(x, RATE // g, int(sample_rate) // g)
@@ -55,12 +59,13 @@ def track_f0(audio: np.ndarray, sample_rate: int, times: np.ndarray, *, floor: f
     if len(times) == 0 or peak <= 0:
         return np.zeros(len(times))
     quiet = _quiet_peak(floor, ceiling) * peak
-    half = PERIODS / floor / 2 + 2.0 / RATE   # a frame's reach either side of its time (s)
+    n = int(round(PERIODS / floor * RATE))
+    starts = np.rint(times * RATE - n / 2).astype(np.int64)  # each frame's first sample, once for all chunks
     parts = []
     for i in range(0, len(times), FRAME_CHUNK):  # a chunk's frames and spectra at a time: flat memory
-        t = times[i:i + FRAME_CHUNK]
-        lo = max(0, int(np.floor((t[0] - half) * RATE)))
-        r, local_peak = _autocorrelation(x[lo:int(np.ceil((t[-1] + half) * RATE))], t - lo / RATE, floor, quiet)
+        s = starts[i:i + FRAME_CHUNK]
+        lo = max(0, int(s.min()))
+        r, local_peak = _autocorrelation(x[lo:int(s.max()) + n], s - lo, n, floor, quiet)
         parts.append((*_candidates(r, floor, ceiling), local_peak))
     freq, strength, local_peak = (np.concatenate(p) for p in zip(*parts))
     unvoiced = _unvoiced_strength(local_peak / peak)
@@ -78,22 +83,21 @@ def _quiet_peak(floor: float, ceiling: float) -> float:
     """The relative local peak below which a frame is unvoiced whatever its autocorrelation: its
     unvoiced strength beats the strongest possible voiced candidate (r <= 1, plus the octave
     bonus) by more than two voicing changes cost (see _cheapest_path). Such frames skip the FFTs."""
-    best_voiced = 1.0 + OCTAVE_COST * np.log2(ceiling / floor)
+    best_voiced = 1.0 + OCTAVE_COST * np.log2(ceiling / floor)  # r <= 1, plus the octave bonus
     # solve _unvoiced_strength(p) = best_voiced + 2 * VOICED_UNVOICED_COST for p, a little below
     excess = best_voiced + 2 * VOICED_UNVOICED_COST - VOICING_THRESHOLD
     return 0.99 * (2.0 - excess) * SILENCE_THRESHOLD / (1.0 + VOICING_THRESHOLD)
 
 
-def _autocorrelation(x: np.ndarray, times: np.ndarray, floor: float, quiet: float = 0.0):
-    """Normalised autocorrelation of each frame up to the floor's lag ([T, lags], lag k at k / RATE s)
-    and the frames' local peaks. Frames whose local peak is below ``quiet`` get r = 0 (no FFT)."""
-    n = int(round(PERIODS / floor * RATE))
+def _autocorrelation(x: np.ndarray, starts: np.ndarray, n: int, floor: float, quiet: float = 0.0):
+    """Normalised autocorrelation up to the floor's lag ([T, lags], lag k at k / RATE s) and the
+    local peak of each n-sample frame from ``starts`` (samples of x; zeros outside it). Frames whose
+    local peak is below ``quiet`` get r = 0 (no FFT)."""
     max_lag = int(np.ceil(RATE / floor)) + 2
     # circular autocorrelation of length nfft: lag L also picks up lag nfft - L, where the window's
     # tails meet (Hann^2 below 2 % of its peak there for nfft >= 1.25 n); the window's own
     # autocorrelation, taken the same way, divides most of that back out
     nfft = next_fast_len(max(int(np.ceil(1.25 * n)), 2 * max_lag), real=True)
-    starts = np.rint(times * RATE - n / 2).astype(np.int64)
     pad_lo = max(0, -int(starts.min()))
     pad_hi = max(0, int(starts.max()) + n - len(x))
     xp = np.pad(x.astype(np.float32), (pad_lo, pad_hi))
@@ -107,7 +111,7 @@ def _autocorrelation(x: np.ndarray, times: np.ndarray, floor: float, quiet: floa
     at = (starts + pad_lo)[:, None]
     dc = xp[at + dc_span[None, :]].mean(axis=1, keepdims=True)
     local_peak = np.abs((xp[at + peak_span[None, :]] - dc) * w[peak_span]).max(axis=1).astype(np.float64)
-    r = np.zeros((len(times), max_lag + 1))
+    r = np.zeros((len(starts), max_lag + 1))
     loud = np.flatnonzero(local_peak >= quiet)
     if len(loud):
         frames = (xp[at[loud] + np.arange(n)[None, :]] - dc[loud]) * w
@@ -140,6 +144,9 @@ def _candidates(r: np.ndarray, floor: float, ceiling: float):
     height = np.where(height > 1.0, 1.0 / np.maximum(height, 1.0), height)   # Praat's guard against > 1 at low energy
     hz = RATE / (lag + shift)
     ok = (hz >= floor) & (hz <= ceiling)
+    # the octave cost counted up from the floor: Praat's path finder counts it down from the
+    # ceiling, which lowers every voiced candidate by OCTAVE_COST * log2(ceiling / floor) against
+    # the unvoiced one; measured both ways (docs/model.md, "The pitch tracker"), this way read better
     t, hz, score = t[ok], hz[ok], height[ok] + OCTAVE_COST * np.log2(hz[ok] / floor)
     # the K best of each frame: sort by frame, then by score (best first), and keep ranks < K
     order = np.lexsort((-score, t))

@@ -30,6 +30,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.fft import rfft
 
+from emodiffusion.audio.loading import resample
+from emodiffusion.timing import SAMPLE_RATE
+
 HOP_S = 0.01                 # the tracks' time step
 PITCH_FLOOR_HZ = 60.0
 PITCH_CEILING_HZ = 600.0
@@ -100,6 +103,10 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
         raise ProsodyError(f"prosody needs at least 0.1 s of audio, got {len(audio) / sample_rate:.3f} s")
     if not block_s > 0:
         raise ValueError(f"block_s must be > 0, got {block_s}")
+    if sample_rate != SAMPLE_RATE:
+        # once for the take, not per block (a block's resampling would start between samples),
+        # and on the hop grid the frames assume (10 ms = 160 samples)
+        audio, sample_rate = resample(audio, sample_rate, SAMPLE_RATE), SAMPLE_RATE
     if pitch not in PITCH_TRACKERS:
         raise ValueError(f"pitch: must be one of {', '.join(PITCH_TRACKERS)}, got {pitch!r}")
     n = int(len(audio) / (HOP_S * sample_rate))
@@ -130,14 +137,18 @@ def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: 
 
 
 def _autocorrelation_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float) -> np.ndarray:
-    """audio/pitch.py's F0 at frames [a, b), from the block and TRACK_MARGIN_S either side."""
+    """audio/pitch.py's F0 at frames [a, b): the path is found over TRACK_MARGIN_S of frames either
+    side too (their audio included), so a block's edge does not cut it where the take's would not."""
     from emodiffusion.audio.pitch import track_f0
 
     hop = int(HOP_S * sample_rate)
-    margin = int(TRACK_MARGIN_S * sample_rate)
-    lo, hi = max(0, a * hop - margin), min(len(audio), b * hop + margin)
-    times = (np.arange(a, b) + 0.5) * HOP_S - lo / sample_rate
-    return track_f0(audio[lo:hi], sample_rate, times, floor=PITCH_FLOOR_HZ, ceiling=PITCH_CEILING_HZ, peak=peak)
+    margin = int(round(TRACK_MARGIN_S / HOP_S))
+    first, last = max(0, a - margin), min(int(len(audio) / hop), b + margin)
+    # the frames' audio, with a second to spare either side (a frame reaches 25 ms past its time)
+    lo, hi = max(0, first * hop - sample_rate), min(len(audio), last * hop + sample_rate)
+    times = (np.arange(first, last) + 0.5) * HOP_S - lo / sample_rate
+    f0 = track_f0(audio[lo:hi], sample_rate, times, floor=PITCH_FLOOR_HZ, ceiling=PITCH_CEILING_HZ, peak=peak)
+    return f0[a - first:b - first]
 
 
 def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float | None) -> np.ndarray:

@@ -14,6 +14,7 @@ accuracy (synthetic held-out voices, and the real clips as counts) are in docs/m
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -136,12 +137,19 @@ class EmotionReader(nn.Module):
         from emodiffusion.checkpoint import CheckpointError, load_module, read_sidecar
 
         meta = read_sidecar(path, kind=KIND)
+        config = meta.get("config")
+        if not isinstance(config, dict):
+            raise CheckpointError(f"{path}: field 'config' must be an object of ReaderConfig's fields, got {config!r}")
         # readers saved before the numpy tracker have no "pitch" key: they were trained on Praat's
-        config = {"pitch": "praat", **meta["config"]} if isinstance(meta.get("config"), dict) else meta.get("config")
         try:
-            cfg = ReaderConfig(**config)
-        except TypeError as exc:
+            cfg = ReaderConfig(**{"pitch": "praat", **config})
+            cfg.validate(f"{path}: config")
+        except (TypeError, ValueError) as exc:
             raise CheckpointError(f"{path}: field 'config' does not fit ReaderConfig ({exc})") from None
+        if cfg.pitch == "praat" and importlib.util.find_spec("parselmouth") is None:
+            raise CheckpointError(f"{path}: this reader was trained on Praat's pitch (config.pitch = 'praat'), "
+                                  "which needs praat-parselmouth: pip install 'emodiffusion[praat]', or retrain it "
+                                  "with tools/train_emotion_reader.py (the project's own tracker)")
         model = cls(cfg)
         load_module(path, model, kind=KIND)
         return model.eval()
