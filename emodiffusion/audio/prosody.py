@@ -88,13 +88,13 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
 
     Audio longer than ``block_s`` is tracked ``block_s`` at a time, so memory stays flat in its
     length (an hour tracked whole needs several GB of frames and spectra). Energy and tilt are
-    per frame, so blocks give the same values. Praat's pitch depends on the sound it is given
-    (its path, its frame grid, its thresholds relative to the sound's peak), so each block's
-    pitch sees ``TRACK_MARGIN_S`` of audio either side, the take's peak and the take's grid
-    (``_track_frames``): the track equals the whole take's, except that a take of a whole number
-    of hops may have its pitch read half a hop apart (tests/test_emotion_reader.py). The
-    autocorrelation tracker reads each frame at its own time, so only its path (which can reach
-    past a block's margin in principle) can differ.
+    per frame, so blocks give the same values. A pitch track depends on the sound it is given
+    (its path, its thresholds relative to the sound's peak), so each block's pitch sees
+    ``TRACK_MARGIN_S`` either side and the take's peak. The numpy tracker reads each frame at its
+    own time and finds its path over the margins too: its blocks give the whole take's track
+    (unless a voiced stretch with no pause runs past a margin). Praat's also needs the take's
+    frame grid (``_praat_f0``); a take of a whole number of hops may then have its pitch read half
+    a hop apart (tests/test_emotion_reader.py). Audio at another rate is resampled to 16 kHz first.
     """
     audio = np.asarray(audio)
     if audio.ndim != 1:
