@@ -17,8 +17,9 @@ $(VENV)/.torch: $(BIN)/python
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install -q $(TORCH_PIN)
 	touch $@
 
+# The synth extra (eSpeak NG) for the demo's speech and the synthetic corpus.
 $(VENV)/.installed: $(VENV)/.torch pyproject.toml
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q -e ".[synth]"
 	touch $@
 
 $(VENV)/.installed-dev: $(VENV)/.installed

@@ -82,3 +82,15 @@ def test_fresh_processes_with_the_same_calls_give_identical_audio():
     time.sleep(1.1)
     second = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, check=True).stdout
     assert first and first == second
+
+
+def test_without_the_synth_extra_the_error_names_it(monkeypatch):
+    """eSpeak NG (GPL-3) is the optional synth extra, so an install for animating holds no GPL
+    code; the corpus and the demo then say what to install."""
+    import sys
+
+    from emodiffusion.data.synth import espeak
+
+    monkeypatch.setitem(sys.modules, "espeakng_loader", None)
+    with pytest.raises(espeak.EspeakError, match=r"emodiffusion\[synth\]"):
+        espeak.library_paths()

@@ -94,8 +94,9 @@ def library_paths() -> tuple[Path, Path]:
     """(shared library, folder that contains espeak-ng-data) from the espeakng-loader package."""
     try:
         import espeakng_loader
-    except ImportError as exc:  # pragma: no cover - it is a declared dependency
-        raise EspeakError("the espeakng-loader package is not installed (pip install espeakng-loader)") from exc
+    except ImportError as exc:
+        raise EspeakError("eSpeak NG is not installed: the synthetic corpus and the demo speak with it "
+                          "(pip install 'emodiffusion[synth]', which make demo and make test do)") from exc
     lib = Path(espeakng_loader.get_library_path())
     data = Path(espeakng_loader.get_data_path())
     if not lib.exists():
