@@ -80,15 +80,15 @@ def test_reading_the_emotion_adds_only_the_readers_modules(tmp_path):
 
 @pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
 def test_the_inference_path_loads_no_gpl_library(tmp_path):
-    """The shipped pipeline, emotion read as animate reads it, imports neither Praat
+    """The shipped pipeline on a WAV, emotion read as animate reads it, imports neither Praat
     (praat-parselmouth, GPL-3; the optional extra for old readers) nor eSpeak NG (GPL-3; the
-    synthetic corpus only): this MIT project's inference path can be embedded (docs/model.md)."""
+    synthetic corpus only), nor PyAV (its wheels' FFmpeg bundles GPL encoders): docs/model.md."""
     import subprocess
 
     wav = _speech(tmp_path)
     code = ("import sys\nfrom emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline\n"
             f"anim = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)({str(wav)!r}, steps=2)\n"
             "assert anim.emotion is not None\n"
-            "print(sorted(m for m in ('parselmouth', 'espeakng_loader') if m in sys.modules))\n")
+            "print(sorted(m for m in ('parselmouth', 'espeakng_loader', 'av') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
