@@ -20,7 +20,6 @@ five with a known arousal, and what is read for disgust. Prints one markdown tab
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from emodiffusion import fileio  # noqa: E402
 from emodiffusion.audio import prosody  # noqa: E402
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio  # noqa: E402
 from emodiffusion.data.corpus import Corpus  # noqa: E402
@@ -61,11 +61,9 @@ def _tracks(cache: Path, name: str, items, pitch: str):
         keys = sorted({k.rsplit("/", 1)[0] for k in z.files})
         return {k: prosody.ProsodyTrack(z[f"{k}/f0"], z[f"{k}/energy"], z[f"{k}/tilt"]) for k in keys}
     out = {k: prosody.track(thunk(), SAMPLE_RATE, pitch=pitch) for k, thunk in items}
-    cache.mkdir(parents=True, exist_ok=True)
     arrays = {f"{k}/{f}": getattr(tr, f) for k, tr in out.items() for f in ("f0", "energy", "tilt")}
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # runs side by side write their own
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+    with fileio.atomic_path(path, overwrite=True) as tmp:  # runs side by side write their own temporaries
+        np.savez(tmp, **arrays)
     return out
 
 
@@ -130,10 +128,8 @@ def world_lj(cache: Path, seed: int, pitch: str):
                     inten = (0.5, 1.0)[(j + k) % 2]
                     y = wa.render(e, inten, rng)
                     items.append((f"{c}|{e}|{inten}", lambda y=y: y))
-            cache.mkdir(parents=True, exist_ok=True)
-            tmp = wav_path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(tmp, **{k: np.asarray(f(), np.float32) for k, f in items})
-            tmp.replace(wav_path)
+            with fileio.atomic_path(wav_path, overwrite=True) as tmp:
+                np.savez(tmp, **{k: np.asarray(f(), np.float32) for k, f in items})
         z = np.load(wav_path, allow_pickle=False)  # every tracker reads the same (saved) samples
         items = [(k, lambda k=k: z[k]) for k in z.files]
     rendered = _tracks(cache, f"lj_world_seed{seed}", items, pitch)

@@ -18,11 +18,10 @@ project is MIT (docs/model.md, "The pitch tracker").
 
 from __future__ import annotations
 
-from math import gcd
-
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
-from scipy.signal import resample_poly
+
+from emodiffusion.audio.loading import resample
 
 VERSION = 1                  # bump when a change moves the tracks (the reader's training caches key on it)
 RATE = 16000                 # Hz the tracker works at. Not lower: at 8 kHz a fricative's remaining
@@ -52,8 +51,7 @@ def track_f0(audio: np.ndarray, sample_rate: int, times: np.ndarray, *, floor: f
         raise ValueError(f"track_f0 needs mono audio [samples] and times [frames], got shapes "
                          f"{list(x.shape)} and {list(times.shape)}")
     if sample_rate != RATE:
-        g = gcd(int(RATE), int(sample_rate))
-        x = resample_poly(x, RATE // g, int(sample_rate) // g)
+        x = resample(x, sample_rate, RATE).astype(np.float64)
     if peak is None:
         peak = float(np.max(np.abs(x - x.mean()))) if len(x) else 0.0
     if len(times) == 0 or peak <= 0:
