@@ -6,6 +6,7 @@ import torch
 
 from emodiffusion.models.audio_encoder import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder, prepare_audio
 from emodiffusion.models.audio_encoder import LogMel, align_to_frames, mel_filterbank
+from emodiffusion.models.layers import MEL_STD_FLOOR
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig
 
 
@@ -57,6 +58,37 @@ def test_mel_encoder_grid_and_batch_invariance():
     batch[0, 640 * 5:] = 0.9
     emb2, _ = enc(batch, torch.tensor([640 * 5, 640 * 9]))
     assert torch.allclose(emb2[0, :5], emb_short[0], atol=1e-5)
+
+
+@pytest.mark.parametrize("norm", ["window_mean", "window_mean_std"])
+def test_window_normalised_mel_removes_a_voice_filter_and_ignores_padding(norm):
+    enc = mel_encoder(mel_norm=norm)
+    g = torch.Generator().manual_seed(1)
+    clip = torch.randn(1, 640 * 6, generator=g) * 0.1
+    feats, mask = enc.encode_frozen(clip)
+    bands = feats.reshape(1, 6 * 4, 20)
+    assert torch.allclose(bands.mean(dim=1), torch.zeros(20), atol=1e-5)  # every band's mean over the window is 0
+    if norm == "window_mean_std":  # the mean-removed bands over their spread (plus the floor)
+        centred = mel_encoder(mel_norm="window_mean").encode_frozen(clip)[0].reshape(1, 24, 20)
+        spread = centred.std(dim=1, unbiased=False, keepdim=True)
+        assert torch.allclose(bands, centred / (spread + MEL_STD_FLOOR), atol=1e-5)
+    # a fixed gain is a constant in every log-mel band: removed exactly by the window's mean
+    if norm == "window_mean":
+        louder, _ = enc.encode_frozen(clip * 3.0)
+        assert torch.allclose(louder, feats, atol=1e-4)
+    # padded inside a batch: the same features, zero past the end (padding never enters the mean)
+    batch = torch.zeros(2, 640 * 9)
+    batch[0, :640 * 6] = clip[0]
+    batch[0, 640 * 6:] = 0.9
+    batch[1] = torch.randn(640 * 9, generator=g)
+    out, m = enc.encode_frozen(batch, torch.tensor([640 * 6, 640 * 9]))
+    assert torch.allclose(out[0, :6], feats[0], atol=1e-5) and torch.all(out[0, 6:] == 0)
+    assert enc.feature_key.endswith(f"|norm={norm}") and "norm" not in mel_encoder().feature_key
+
+
+def test_mel_norm_unknown_is_refused_naming_the_key():
+    with pytest.raises(ConfigError, match=r"audio\.mel_norm.*window_mean"):
+        AudioEncoderConfig(mel_norm="cmvn").validate()
 
 
 def test_mel_encoder_fps_parameter_and_num_frames():

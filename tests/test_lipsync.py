@@ -211,3 +211,25 @@ def test_results_section_is_inserted_then_replaced_and_kept_by_the_main_report(t
     path = tmp_path / "results.md"
     path.write_text(twice)
     assert _keep_lipsync_section(path, doc) == twice  # the report's rewrite keeps the section
+
+
+def test_synthetic_lipsync_takes_english_clips_of_the_asked_engines_and_pads_one_frame_only():
+    from types import SimpleNamespace
+
+    from benchmarks.synthetic_lipsync import corpus_clips, fit_frames
+
+    recs = [SimpleNamespace(id="a", audio="a.wav", language="en", text="one", extra={"engine": "festival"}),
+            SimpleNamespace(id="b", audio="b.wav", language="en", text="two", extra={"engine": "espeak"}),
+            SimpleNamespace(id="c", audio="c.wav", language="es", text="tres", extra={"engine": "festival"}),
+            SimpleNamespace(id="d", audio="d.wav", language="en", text="four", extra=None)]  # version 1: eSpeak
+    corpus = SimpleNamespace(split=lambda s: recs if s == "test" else [], path=lambda rel: Path(rel),
+                             load_audio=lambda rec: np.zeros(640))
+    clips, engine, left_out = corpus_clips(corpus, ["test", "val"], ["festival"])
+    assert [c.name for c in clips] == ["a"] and engine == {"a": "festival"} and left_out == []
+    clips, engine, _ = corpus_clips(corpus, ["test"], None)
+    assert [c.name for c in clips] == ["a", "b", "d"] and engine["d"] == "espeak"
+    y = np.arange(10.0)[:, None].repeat(51, 1)
+    assert fit_frames(y, 11).shape == (11, 51) and np.array_equal(fit_frames(y, 11)[-1], y[-1])
+    assert np.array_equal(fit_frames(y, 9), y[:9])
+    with pytest.raises(ValueError, match="more than one frame apart"):
+        fit_frames(y, 12)

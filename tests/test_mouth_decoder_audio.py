@@ -126,3 +126,26 @@ def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(tiny_corpus
     assert not torch.allclose(bs[..., mouth_ch], silent[..., mouth_ch])  # the decoder's audio input is used
     upper_ch = list(model.vae.regions.upper)
     assert torch.equal(bs[..., upper_ch], silent[..., upper_ch])
+    # tools/stages_from_checkpoint.py: the trained model's VAE (audio input zeroed) and adapter as
+    # stage files, from which a denoiser stage trains again (here with another front end)
+    import sys
+    sys.path.insert(0, str(REPO / "tools"))
+    from stages_from_checkpoint import main as stages_from_checkpoint
+    from emodiffusion.fileio import OutputExistsError
+
+    re = tmp_path / "re"
+    assert stages_from_checkpoint([str(out / "emodiffusion"), str(re)]) == 0
+    rebuilt = DualVAE(model.cfg.vae, audio_dim=model.cfg.audio.out_dim)
+    load_module(re / "vae" / "model", rebuilt, kind="dual_vae")
+    saved = load_emodiffusion(out / "emodiffusion")
+    for k, v in rebuilt.state_dict().items():
+        want = torch.zeros_like(v) if "audio_in" in k else saved.vae.state_dict()[k]
+        assert torch.equal(v, want), k
+    assert float(saved.vae.parts["mouth"].audio_in.weight.abs().sum()) > 0
+    with pytest.raises(OutputExistsError, match="--force"):
+        stages_from_checkpoint([str(out / "emodiffusion"), str(re)])
+    assert run_training("denoiser", TINY, [f"data.corpus={tiny_corpus}", f"train.out_dir={re}",
+                                           "model.diffusion.prediction=sample", "model.audio.mel_norm=window_mean", *ON])
+    retrained = load_emodiffusion(re / "emodiffusion")
+    assert retrained.cfg.audio.mel_norm == "window_mean"
+    assert all(torch.equal(p, q) for p, q in zip(retrained.vae.parts["upper"].parameters(), saved.vae.parts["upper"].parameters()))

@@ -32,7 +32,7 @@ from torch import nn
 
 from emodiffusion.audio.loading import check_samples, load_audio, resample, to_mono
 from emodiffusion.models.config import AudioEncoderConfig
-from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder, lengths_to_mask
+from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder, lengths_to_mask, normalize_window
 from emodiffusion.timing import SAMPLE_RATE, samples_per_frame
 
 
@@ -265,7 +265,8 @@ class MelAudioEncoder(AudioEncoder):
     @property
     def feature_key(self) -> str:
         c = self.cfg
-        return f"logmel|sr={c.sample_rate}|fps={c.fps}|sub={c.sub_frames}|mels={c.n_mels}|fft={c.n_fft}|win={c.win_length}"
+        norm = "" if c.mel_norm == "fixed" else f"|norm={c.mel_norm}"  # the shipped keys unchanged
+        return f"logmel|sr={c.sample_rate}|fps={c.fps}|sub={c.sub_frames}|mels={c.n_mels}|fft={c.n_fft}|win={c.win_length}{norm}"
 
     def encode_frozen(self, audio, lengths=None, num_frames=None):
         lengths, frames, T, mask = self._frame_layout(audio, lengths, num_frames)
@@ -275,8 +276,8 @@ class MelAudioEncoder(AudioEncoder):
         logmel = self.logmel(audio * sample_mask)
         if not self.exact_hop:
             logmel = align_to_frames(logmel, self.sample_rate / self.logmel.hop_length, self.fps * sub, T * sub)
-        feats = stack_subframes(logmel, sub, T)
-        return feats * mask.unsqueeze(-1).to(feats.dtype), mask
+        feats = stack_subframes(logmel, sub, T) * mask.unsqueeze(-1).to(logmel.dtype)
+        return normalize_window(feats, mask, sub, self.cfg.mel_norm), mask
 
     def project(self, features, mask):
         m = mask.unsqueeze(-1).to(features.dtype)

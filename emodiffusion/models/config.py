@@ -92,6 +92,9 @@ class DualVAEConfig(JsonMixin):
         self.vae.validate(f"{where}.vae")
 
 
+MEL_NORMS = ("fixed", "window_mean", "window_mean_std")
+
+
 @dataclass
 class AudioEncoderConfig(JsonMixin):
     """tau_theta: ``mel`` (trainable, no weights) or ``wav2vec2`` (frozen local model + projection)."""
@@ -106,6 +109,11 @@ class AudioEncoderConfig(JsonMixin):
     win_length: int = 400       # 25 ms
     sub_frames: int = 4         # log-mel frames stacked per animation frame (100 Hz at 25 fps)
     conv_kernel: int = 5
+    # "fixed": log-mel through one fixed affine map (every shipped model); "window_mean": each
+    # window's per-band mean over its valid frames removed too, so a voice's or microphone's
+    # average spectrum (what differs most between synthetic and human voices) no longer reaches
+    # the model; "window_mean_std" also divides by each band's spread over the window.
+    mel_norm: str = "fixed"
     transformer: TransformerConfig = field(default_factory=lambda: TransformerConfig(layers=2, ff_dim=512, dropout=0.0))
     # wav2vec2
     model_dir: str | None = None   # a local Hugging Face folder; never downloaded
@@ -117,6 +125,7 @@ class AudioEncoderConfig(JsonMixin):
         check(self.sub_frames >= 1 and self.n_mels >= 1, where, "sub_frames and n_mels must be >= 1")
         check(self.win_length <= self.n_fft, f"{where}.win_length", f"must be <= n_fft ({self.n_fft})")
         check(self.conv_kernel % 2 == 1, f"{where}.conv_kernel", "must be odd (centred convolution)")
+        check(self.mel_norm in MEL_NORMS, f"{where}.mel_norm", f"must be one of {', '.join(MEL_NORMS)}, got {self.mel_norm!r}")
         if self.kind == "wav2vec2":
             check(bool(self.model_dir), f"{where}.model_dir", "the wav2vec2 encoder needs a local model folder")
         if self.transformer.layers > 0:

@@ -310,7 +310,8 @@ def upgrade_saved_config(config: dict) -> dict:
     """A saved model config from before a setting existed means the setting's old behaviour.
 
     VAE channel standardisation (``normalize``) came later; checkpoints without the key ran
-    without it and have no statistics to load. ``denoiser.audio_attention`` too: "joint".
+    without it and have no statistics to load. ``denoiser.audio_attention`` too: "joint"; and
+    ``audio.mel_norm``: "fixed" (the one log-mel map there was).
     """
     vae = config.get("vae", {}).get("vae")
     if isinstance(vae, dict) and "normalize" not in vae:
@@ -318,6 +319,9 @@ def upgrade_saved_config(config: dict) -> dict:
     den = config.get("denoiser")
     if isinstance(den, dict) and "audio_attention" not in den:  # before issue 14: every token saw every token
         config = {**config, "denoiser": {**den, "audio_attention": "joint"}}
+    audio = config.get("audio")
+    if isinstance(audio, dict) and "mel_norm" not in audio:
+        config = {**config, "audio": {**audio, "mel_norm": "fixed"}}
     return config
 
 

@@ -69,6 +69,25 @@ def lengths_to_mask(lengths: torch.Tensor, max_len: int | None = None) -> torch.
     return torch.arange(max_len, device=lengths.device).unsqueeze(0) < lengths.unsqueeze(1)
 
 
+MEL_STD_FLOOR = 0.1  # normalize_window's window_mean_std: a band that barely moves (silence) is not blown up
+
+
+def normalize_window(feats: torch.Tensor, mask: torch.Tensor, sub_frames: int, mode: str) -> torch.Tensor:
+    """The mel encoder's ``model.audio.mel_norm``: stacked log-mel [B, T, sub * M] with each band's
+    mean over the window's valid frames removed (``window_mean``; ``window_mean_std`` also divides
+    by its spread); padded frames stay zero and never enter the statistics."""
+    if mode == "fixed":
+        return feats
+    B, T, D = feats.shape
+    x = feats.reshape(B, T * sub_frames, D // sub_frames)
+    m = mask.repeat_interleave(sub_frames, dim=1).unsqueeze(-1).to(x.dtype)
+    count = m.sum(dim=1, keepdim=True).clamp_min(1.0)
+    x = (x - (x * m).sum(dim=1, keepdim=True) / count) * m
+    if mode == "window_mean_std":
+        x = x / (((x * x).sum(dim=1, keepdim=True) / count).sqrt() + MEL_STD_FLOOR)
+    return x.reshape(B, T, D)
+
+
 def _split_layers(n: int) -> tuple[int, int]:
     """(in/out block count, middle block count): odd n -> (n-1)/2, 1; even n -> n/2, 0."""
     return n // 2, n % 2

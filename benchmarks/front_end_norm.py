@@ -1,0 +1,127 @@
+"""Does a window-normalised log-mel front end carry the mouth to voices it never heard?
+
+    .venv/bin/python benchmarks/front_end_norm.py --corpus /work/synth2000 --unseen /work/mixed2000 \
+        [--norms fixed window_mean window_mean_std] [--seeds 0 1] [--runs /work/runs] \
+        [--out benchmarks/results/front_end_norm]
+
+For each ``model.audio.mel_norm`` and training seed, the FaceFormer-style regression (the cheapest
+in-project model that learns audio -> mouth with the project's front end) is trained on
+``--corpus`` (an eSpeak-only corpus: 600 steps, 12 epochs of ``configs/experiments/cpu-run.json``,
+one thread; skipped when ``RUNS/reg-NORM-sSEED`` holds a trained one) and scored with the
+real-speech lip-sync contrasts (emodiffusion.lipsync) on
+- real speech: the 33 clips of the real-speech benchmark, clean and at 10 dB SNR;
+- unseen voices: ``--unseen``'s English clips of ``--unseen-engines`` (Festival and flite: engines
+  the eSpeak-only corpus never had), aligned by pocketsphinx as the real clips are.
+The voices differ, the sentences' phones are the same kind, so the gap between the two columns
+and an in-domain score shows what the voice alone costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from emodiffusion import fileio  # noqa: E402
+from emodiffusion import lipsync as L  # noqa: E402
+from synthetic_lipsync import corpus_clips  # noqa: E402  (benchmarks/, the script's own folder)
+
+RECIPE = ["--run-config", "configs/experiments/cpu-run.json", "train.threads=1", "train.denoiser.epochs=12"]
+
+
+def train(run_dir: Path, corpus: Path, norm: str, seed: int) -> Path:
+    model = run_dir / "baselines" / "faceformer" / "model"
+    if not model.with_suffix(".json").exists():
+        cmd = [sys.executable, "-m", "emodiffusion.train.baselines", "faceformer", *RECIPE, f"data.corpus={corpus}",
+               f"train.out_dir={run_dir}", f"train.seed={seed}", f"model.audio.mel_norm={norm}"]
+        print("training:", shlex.join(cmd), file=sys.stderr)
+        subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    return model
+
+
+def lag0(result: dict) -> list[float]:
+    return [result[c.name]["lag0"] for c in L.CONTRASTS]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--corpus", type=Path, required=True, help="the training corpus (eSpeak only)")
+    p.add_argument("--unseen", type=Path, required=True, help="a corpus holding the unseen engines' clips")
+    p.add_argument("--unseen-engines", default="festival,flite")
+    p.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "real" / "speech")
+    p.add_argument("--norms", nargs="+", default=["fixed", "window_mean", "window_mean_std"])
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    p.add_argument("--runs", type=Path, default=ROOT / "runs")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "front_end_norm")
+    args = p.parse_args(argv)
+
+    import torch
+
+    from emodiffusion.checkpoint import read_sidecar
+    from emodiffusion.data.corpus import Corpus
+    from emodiffusion.evaluate import BaselinePredictor
+    from emodiffusion.models.baselines.registry import load_baseline
+    from emodiffusion.phone_alignment import AlignmentCache
+    from emodiffusion.timing import default_overlap
+
+    torch.set_num_threads(1)
+    t0, load_before = time.time(), os.getloadavg()
+    real = L.aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
+    unseen, _, left_out = corpus_clips(Corpus(args.unseen), ["train", "val", "test"], args.unseen_engines.split(","))
+    cache = AlignmentCache(args.unseen / "alignments", L.EXTRA_PRONUNCIATIONS)
+    for c in unseen:
+        c.alignment = cache.get(c.name, c.audio, c.transcript)
+    rows = {}
+    for norm in args.norms:
+        for seed in args.seeds:
+            stem = train(args.runs / f"reg-{norm}-s{seed}", args.corpus, norm, seed)
+            window = int(read_sidecar(stem)["extra"]["run_config"]["data"]["max_frames"])
+            model = BaselinePredictor(load_baseline(stem), name="faceformer", window=window, overlap=default_overlap(window))
+            res = L.run_benchmark(model, real, conditions=("clean", "snr10"))
+            seqs = [np.asarray(model.predict(c.audio, c.frames, seed=0), np.float64) for c in unseen]
+            rows[f"{norm}-s{seed}"] = {"norm": norm, "seed": seed, "real": res, "unseen": L.score(seqs, unseen)}
+            print(f"{norm} seed {seed}: real {lag0(res['clean'])}, unseen {lag0(rows[f'{norm}-s{seed}']['unseen'])}",
+                  file=sys.stderr)
+    load_after = os.getloadavg()
+    command = "python benchmarks/front_end_norm.py " + shlex.join(argv if argv is not None else sys.argv[1:])
+    meta = {"command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+                       "1 torch thread", "load_average_1min": {"before": load_before[0], "after": load_after[0]},
+            "real_clips": len(real), "unseen_clips": len(unseen), "unseen_left_out": left_out,
+            "wall_seconds": time.time() - t0}
+    fileio.write_json(args.out.with_suffix(".json"), {"meta": meta, "rows": rows}, overwrite=True)
+    fmt = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
+    lines = ["# A window-normalised log-mel front end: the mouth on voices the training never had", "",
+             f"Made by `{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before[0]:.1f} "
+             f"before, {load_after[0]:.1f} after). FaceFormer-style regression, 600 steps on `{args.corpus}` "
+             f"(eSpeak only). Lag-0 AUC open vs closure+silence / open vs bilabial / rounded vs spread. Real: "
+             f"{len(real)} clips of the real-speech benchmark; unseen voices: {len(unseen)} English clips of "
+             f"{args.unseen_engines} in `{args.unseen}`.", "",
+             "| mel_norm | seed | real, clean | real, 10 dB SNR | unseen voices |", "|---|---|---|---|---|"]
+    for norm in args.norms:
+        rs = [r for r in rows.values() if r["norm"] == norm]
+        for r in rs:
+            lines.append(f"| {norm} | {r['seed']} | {fmt(lag0(r['real']['clean']))} | {fmt(lag0(r['real']['snr10']))} | "
+                         f"{fmt(lag0(r['unseen']))} |")
+        if len(rs) > 1:
+            mean = lambda key, cond=None: np.mean([lag0(r[key][cond] if cond else r[key]) for r in rs], axis=0)  # noqa: E731
+            lines.append(f"| {norm} | mean | {fmt(mean('real', 'clean'))} | {fmt(mean('real', 'snr10'))} | "
+                         f"{fmt(mean('unseen'))} |")
+    fileio.write_text(args.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
