@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from emodiffusion import fileio  # noqa: E402
 from emodiffusion import lipsync as L  # noqa: E402
-from synthetic_lipsync import corpus_clips  # noqa: E402  (benchmarks/, the script's own folder)
+from synthetic_lipsync import align_all, corpus_clips  # noqa: E402  (benchmarks/, the script's own folder)
 
 RECIPE = ["--run-config", "configs/experiments/cpu-run.json", "train.threads=1", "train.denoiser.epochs=12"]
 
@@ -78,10 +78,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     t0, load_before = time.time(), os.getloadavg()
     real = L.aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
-    unseen, _, left_out = corpus_clips(Corpus(args.unseen), ["train", "val", "test"], args.unseen_engines.split(","))
-    cache = AlignmentCache(args.unseen / "alignments", L.EXTRA_PRONUNCIATIONS)
-    for c in unseen:
-        c.alignment = cache.get(c.name, c.audio, c.transcript)
+    unseen, _ = corpus_clips(Corpus(args.unseen), ["train", "val", "test"], args.unseen_engines.split(","))
+    unseen, left_out = align_all(unseen, AlignmentCache(args.unseen / "alignments", L.EXTRA_PRONUNCIATIONS))
     rows = {}
     for norm in args.norms:
         for seed in args.seeds:

@@ -35,10 +35,9 @@ from emodiffusion import fileio  # noqa: E402
 from emodiffusion import lipsync as L  # noqa: E402
 
 
-def corpus_clips(corpus, splits: list[str], engines: list[str] | None) -> tuple[list[L.RealClip], dict, list[str]]:
-    """English clips of ``splits`` (of ``engines``, all if None) as benchmark clips, each one's engine,
-    and the records left out (why)."""
-    clips, engine, left_out = [], {}, []
+def corpus_clips(corpus, splits: list[str], engines: list[str] | None) -> tuple[list[L.RealClip], dict]:
+    """English clips of ``splits`` (of ``engines``, all if None) as benchmark clips, and each one's engine."""
+    clips, engine = [], {}
     for rec in (r for s in splits for r in corpus.split(s)):
         if rec.language != "en" or not rec.text:
             continue
@@ -48,7 +47,21 @@ def corpus_clips(corpus, splits: list[str], engines: list[str] | None) -> tuple[
         clip.audio = corpus.load_audio(rec)
         clips.append(clip)
         engine[rec.id] = (rec.extra or {}).get("engine", "espeak")
-    return clips, engine, left_out
+    return clips, engine
+
+
+def align_all(clips: list[L.RealClip], cache) -> tuple[list[L.RealClip], list[str]]:
+    """The clips the aligner could align (through ``cache``), and the others, each with why."""
+    from emodiffusion.phone_alignment import AlignmentError
+
+    aligned, left_out = [], []
+    for c in clips:
+        try:
+            c.alignment = cache.get(c.name, c.audio, c.transcript)
+            aligned.append(c)
+        except AlignmentError as exc:
+            left_out.append(f"{c.name}: {exc}")
+    return aligned, left_out
 
 
 def fit_frames(y: np.ndarray, frames: int) -> np.ndarray:
@@ -77,22 +90,15 @@ def main(argv=None) -> int:
     import torch
 
     from emodiffusion.data.corpus import Corpus
-    from emodiffusion.phone_alignment import AlignmentCache, AlignmentError
+    from emodiffusion.phone_alignment import AlignmentCache
     from real_speech_lipsync import build_rows  # noqa: E402  (benchmarks/, the script's own folder)
 
     torch.set_num_threads(args.threads)
     t0, load_before = time.time(), os.getloadavg()
     corpus = Corpus(args.corpus)
     splits = args.split.split(",")
-    clips, engine, left_out = corpus_clips(corpus, splits, args.engines.split(",") if args.engines else None)
-    cache = AlignmentCache(args.cache or args.corpus / "alignments", L.EXTRA_PRONUNCIATIONS)
-    aligned = []
-    for c in clips:
-        try:
-            c.alignment = cache.get(c.name, c.audio, c.transcript)
-            aligned.append(c)
-        except AlignmentError as exc:
-            left_out.append(f"{c.name}: {exc}")
+    clips, engine = corpus_clips(corpus, splits, args.engines.split(",") if args.engines else None)
+    aligned, left_out = align_all(clips, AlignmentCache(args.cache or args.corpus / "alignments", L.EXTRA_PRONUNCIATIONS))
     if not aligned:
         raise SystemExit(f"{args.corpus}: no {args.split} clip in English could be aligned")
     records = {r.id: r for s in splits for r in corpus.split(s)}

@@ -5,7 +5,7 @@ import torch
 
 from emodiffusion.models.config import TransformerConfig
 from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder, SkipTransformerEncoder,
-                                        freeze, lengths_to_mask, padding_mask, sinusoidal_table)
+                                        freeze, inference_kernels, lengths_to_mask, padding_mask, sinusoidal_table)
 
 
 TINY = TransformerConfig(layers=5, heads=2, ff_dim=32, dropout=0.0)
@@ -76,3 +76,32 @@ def test_masks():
 def test_freeze():
     m = freeze(torch.nn.Linear(2, 2).train())
     assert not m.training and not any(p.requires_grad for p in m.parameters())
+
+
+@pytest.mark.parametrize("cls", [SkipTransformerEncoder, SkipTransformerDecoder])
+def test_an_all_valid_mask_is_dropped_only_when_generating(cls):
+    torch.manual_seed(0)
+    stack = cls(16, TINY).eval()
+    x, memory = torch.randn(3, 7, 16), torch.randn(3, 5, 16)
+    full, part = torch.ones(3, 7, dtype=torch.bool), lengths_to_mask(torch.tensor([7, 4, 6]), 7)
+    def run(m, mem_mask=None):
+        with torch.no_grad():
+            return stack(x, m) if cls is SkipTransformerEncoder else stack(x, memory, m, mem_mask)
+
+    assert torch.equal(stack._key_padding(full), ~full)  # eval alone (a frozen module in training) keeps it
+    kept = run(full)
+    with inference_kernels():
+        assert stack._key_padding(full) is None and torch.equal(stack._key_padding(part), ~part)
+        dropped, unmasked, padded = run(full), run(None), run(part)
+        if cls is SkipTransformerDecoder:  # queries all valid, memory padded: the memory's mask stays
+            short = lengths_to_mask(torch.tensor([5, 3, 5]), 5)
+            mixed = run(full, short)
+            with torch.no_grad():
+                alone = stack(x[1:2], memory[1:2, :3], full[1:2], None)
+            assert torch.allclose(mixed[1], alone[0], atol=1e-5) and not torch.allclose(mixed[1], dropped[1], atol=1e-3)
+        stack.train()
+        assert torch.equal(stack._key_padding(full), ~full)  # training keeps every mask
+        stack.eval()
+    assert torch.equal(dropped, unmasked)
+    assert torch.allclose(kept, dropped, atol=1e-5)  # masking nothing changes nothing but rounding
+    assert torch.allclose(padded, run(part), atol=1e-6)  # a padded batch is masked either way

@@ -224,9 +224,9 @@ def test_synthetic_lipsync_takes_english_clips_of_the_asked_engines_and_pads_one
             SimpleNamespace(id="d", audio="d.wav", language="en", text="four", extra=None)]  # version 1: eSpeak
     corpus = SimpleNamespace(split=lambda s: recs if s == "test" else [], path=lambda rel: Path(rel),
                              load_audio=lambda rec: np.zeros(640))
-    clips, engine, left_out = corpus_clips(corpus, ["test", "val"], ["festival"])
-    assert [c.name for c in clips] == ["a"] and engine == {"a": "festival"} and left_out == []
-    clips, engine, _ = corpus_clips(corpus, ["test"], None)
+    clips, engine = corpus_clips(corpus, ["test", "val"], ["festival"])
+    assert [c.name for c in clips] == ["a"] and engine == {"a": "festival"}
+    clips, engine = corpus_clips(corpus, ["test"], None)
     assert [c.name for c in clips] == ["a", "b", "d"] and engine["d"] == "espeak"
     y = np.arange(10.0)[:, None].repeat(51, 1)
     assert fit_frames(y, 11).shape == (11, 51) and np.array_equal(fit_frames(y, 11)[-1], y[-1])

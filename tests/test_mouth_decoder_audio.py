@@ -101,7 +101,7 @@ def test_the_decoder_loss_trains_the_mouth_decoder_and_audio_encoder_and_nothing
     assert all(p.grad is None for p in model.vae.parts["upper"].parameters())
 
 
-def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(tiny_corpus, tmp_path):
+def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(tiny_corpus, tmp_path, monkeypatch):
     out = tmp_path / "run"
     assert run_training("all", TINY, [f"data.corpus={tiny_corpus}", f"train.out_dir={out}",
                                       "model.diffusion.prediction=sample", *ON])
@@ -128,8 +128,7 @@ def test_a_run_trains_the_decoder_to_read_audio_and_generate_uses_it(tiny_corpus
     assert torch.equal(bs[..., upper_ch], silent[..., upper_ch])
     # tools/stages_from_checkpoint.py: the trained model's VAE (audio input zeroed) and adapter as
     # stage files, from which a denoiser stage trains again (here with another front end)
-    import sys
-    sys.path.insert(0, str(REPO / "tools"))
+    monkeypatch.syspath_prepend(str(REPO / "tools"))
     from stages_from_checkpoint import main as stages_from_checkpoint
     from emodiffusion.fileio import OutputExistsError
 

@@ -126,6 +126,7 @@ class AudioEncoderConfig(JsonMixin):
         check(self.win_length <= self.n_fft, f"{where}.win_length", f"must be <= n_fft ({self.n_fft})")
         check(self.conv_kernel % 2 == 1, f"{where}.conv_kernel", "must be odd (centred convolution)")
         check(self.mel_norm in MEL_NORMS, f"{where}.mel_norm", f"must be one of {', '.join(MEL_NORMS)}, got {self.mel_norm!r}")
+        check(self.kind == "mel" or self.mel_norm == "fixed", f"{where}.mel_norm", "applies to kind 'mel' only")
         if self.kind == "wav2vec2":
             check(bool(self.model_dir), f"{where}.model_dir", "the wav2vec2 encoder needs a local model folder")
         if self.transformer.layers > 0:

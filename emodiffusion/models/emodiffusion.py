@@ -31,7 +31,7 @@ from emodiffusion.emotions import NUM_EMOTIONS
 from emodiffusion.models.adapter import EmotionAdapter
 from emodiffusion.models.audio_encoder import build_audio_encoder
 from emodiffusion.models.config import DenoiserConfig, ModelConfig
-from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder,
+from emodiffusion.models.layers import (SinusoidalPositionalEncoding, SkipTransformerDecoder, inference_kernels,
                                         SkipTransformerEncoder, TimestepEmbedding)
 from emodiffusion.models.vae import DualVAE
 from emodiffusion.schedulers import NoiseSchedule, classifier_free_guidance
@@ -121,9 +121,8 @@ class LatentDenoiser(nn.Module):
                 cached: bool = True) -> PreparedAudio:
         """The audio side of a call, computed once per window and reused by every sampling step:
         the projected audio tokens with their positional encoding, and with audio_attention
-        "audio_only" (and ``cached``) their keys and values at every block. The mask is kept even
-        with no padding: dropping it changes PyTorch's attention kernel and the shipped model's
-        output in the last bits (its DDIM output stays bit-identical to the unprepared forward)."""
+        "audio_only" (and ``cached``) their keys and values at every block. The mask goes along;
+        the transformer drops it in eval mode when nothing is padded (layers._SkipStack._key_padding)."""
         if audio.ndim != 3:
             raise ValueError(f"audio tokens must be [batch, frames, dim], got {list(audio.shape)}")
         if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
@@ -281,26 +280,27 @@ class EmoDiffusion(nn.Module):
         if training:
             self.eval()
         try:
-            cond, mask = self.audio_encoder(audio, lengths, num_frames)
-            v = self.cfg.vae.vae
-            scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
-            latents = {}
-            for part, denoiser in self.denoisers.items():
-                prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
+            with inference_kernels():  # no all-valid padding masks: the fused kernels (layers.py)
+                cond, mask = self.audio_encoder(audio, lengths, num_frames)
+                v = self.cfg.vae.vae
+                scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
+                latents = {}
+                for part, denoiser in self.denoisers.items():
+                    prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
 
-                def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
-                    out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
-                    return self.schedule.output_to_eps(z_t, t, out)
-                shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
-                z_T = None
-                if temperature != 1.0:
-                    if temperature < 0:
-                        raise ValueError(f"temperature must be >= 0, got {temperature}")
-                    z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
-                z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
-                                         device=audio.device, dtype=cond.dtype, z_T=z_T)
-                latents[part] = self.latent_norm[part].denormalize(z)
-            return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
+                    def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
+                        out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
+                        return self.schedule.output_to_eps(z_t, t, out)
+                    shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
+                    z_T = None
+                    if temperature != 1.0:
+                        if temperature < 0:
+                            raise ValueError(f"temperature must be >= 0, got {temperature}")
+                        z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
+                    z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
+                                             device=audio.device, dtype=cond.dtype, z_T=z_T)
+                    latents[part] = self.latent_norm[part].denormalize(z)
+                return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
         finally:
             for m in training:
                 m.training = True

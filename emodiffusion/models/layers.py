@@ -6,6 +6,8 @@ wants the opposite (True = ignore), so the stacks convert once, here.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 
 import torch
@@ -78,6 +80,8 @@ def normalize_window(feats: torch.Tensor, mask: torch.Tensor, sub_frames: int, m
     by its spread); padded frames stay zero and never enter the statistics."""
     if mode == "fixed":
         return feats
+    if mode not in ("window_mean", "window_mean_std"):
+        raise ValueError(f"normalize_window: mode must be fixed, window_mean or window_mean_std, got {mode!r}")
     B, T, D = feats.shape
     x = feats.reshape(B, T * sub_frames, D // sub_frames)
     m = mask.repeat_interleave(sub_frames, dim=1).unsqueeze(-1).to(x.dtype)
@@ -86,6 +90,19 @@ def normalize_window(feats: torch.Tensor, mask: torch.Tensor, sub_frames: int, m
     if mode == "window_mean_std":
         x = x / (((x * x).sum(dim=1, keepdim=True) / count).sqrt() + MEL_STD_FLOOR)
     return x.reshape(B, T, D)
+
+
+_FULL_MASKS_DROPPED = contextvars.ContextVar("full_masks_dropped", default=False)
+
+
+@contextlib.contextmanager
+def inference_kernels():
+    """Within it (EmoDiffusion.generate), the skip transformers pass no all-valid padding mask."""
+    token = _FULL_MASKS_DROPPED.set(True)
+    try:
+        yield
+    finally:
+        _FULL_MASKS_DROPPED.reset(token)
 
 
 def _split_layers(n: int) -> tuple[int, int]:
@@ -105,6 +122,16 @@ class _SkipStack(nn.Module):
         self.output_blocks = nn.ModuleList(make_layer() for _ in range(n_side))
         self.skip_projections = nn.ModuleList(nn.Linear(2 * d_model, d_model) for _ in range(n_side))
         self.norm = nn.LayerNorm(d_model)
+
+    def _key_padding(self, mask: torch.Tensor | None) -> torch.Tensor | None:
+        """The key padding mask for ``mask``; None where nothing is padded while generating
+        (``inference_kernels``, eval mode): PyTorch's fused inference kernels run faster without
+        one (docs/inference.md, "Where a sampling step goes"). Training, validation and the frozen
+        modules inside a training step keep every mask, so runs and their exact resume are as before."""
+        kpm = padding_mask(mask)
+        if kpm is not None and _FULL_MASKS_DROPPED.get() and not self.training and not bool(kpm.any()):
+            return None
+        return kpm
 
     def _run(self, x: torch.Tensor, step) -> torch.Tensor:
         skips = []
@@ -131,7 +158,7 @@ class SkipTransformerEncoder(_SkipStack):
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None,
                 attn_mask: torch.Tensor | None = None) -> torch.Tensor:
         """``attn_mask`` [L, L] (True = blocked), e.g. audio_cache.audio_only_mask."""
-        kpm = padding_mask(mask)
+        kpm = self._key_padding(mask)
         return self._run(x, lambda layer, h: layer(h, src_mask=attn_mask, src_key_padding_mask=kpm))
 
 
@@ -149,7 +176,7 @@ class SkipTransformerDecoder(_SkipStack):
 
     def forward(self, queries: torch.Tensor, memory: torch.Tensor, mask: torch.Tensor | None = None,
                 memory_mask: torch.Tensor | None = None) -> torch.Tensor:
-        kpm, mkpm = padding_mask(mask), padding_mask(memory_mask)
+        kpm, mkpm = self._key_padding(mask), self._key_padding(memory_mask)
         return self._run(queries, lambda layer, h: layer(h, memory, tgt_key_padding_mask=kpm,
                                                          memory_key_padding_mask=mkpm))
 
