@@ -24,9 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emodiffusion import fileio  # noqa: E402
-from emodiffusion.checkpoint import save_module  # noqa: E402
 from emodiffusion.models.emodiffusion import load_emodiffusion  # noqa: E402
-from emodiffusion.train.stages import KIND_ADAPTER, KIND_VAE, stage_model_path  # noqa: E402
+from emodiffusion.train.stages import save_adapter_stage, save_vae_stage, stage_model_path  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -48,12 +47,9 @@ def main(argv=None) -> int:
                 part.audio_in.weight.zero_()
                 part.audio_in.bias.zero_()
             zeroed.append(name)
-    mc = model.cfg
     source = {"from_checkpoint": str(stem), "audio_in_zeroed": zeroed}
-    save_module(targets[0], model.vae, kind=KIND_VAE, config=mc.vae.to_json(),
-                extra={"model_config": mc.to_json(), **source}, overwrite=a.force)
-    save_module(targets[1], model.adapter, kind=KIND_ADAPTER, config=mc.adapter.to_json(),
-                extra={"upper_names": list(model.vae.regions.upper_names), **source}, overwrite=a.force)
+    save_vae_stage(a.run_dir, model.vae, model.cfg, source)
+    save_adapter_stage(a.run_dir, model.adapter, model.cfg, model.vae.regions.upper_names, source)
     print(f"wrote {targets[0]} and {targets[1]} (audio input zeroed: {', '.join(zeroed) or 'none'})")
     return 0
 

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.models.layers import SkipTransformerEncoder, padding_mask
+from emodiffusion.models.layers import SkipTransformerEncoder
 
 
 def audio_only_mask(prefix: int, audio: int, device=None) -> torch.Tensor:
@@ -40,7 +40,7 @@ def _kv(layer: nn.TransformerEncoderLayer, h: torch.Tensor) -> tuple[torch.Tenso
 def audio_stream(stack: SkipTransformerEncoder, audio: torch.Tensor, mask: torch.Tensor | None) -> list:
     """Run the audio tokens [B, T, d] alone through the stack; per block, in execution order, the
     (keys, values) its prefix queries will attend to."""
-    kpm = padding_mask(mask)
+    kpm = stack._key_padding(mask)  # as the uncached stack takes it (none while generating, if all valid)
     cache = []
 
     def step(layer, h):

@@ -38,6 +38,18 @@ def stage_model_path(out_dir: Path, stage: str) -> Path:
     return out_dir / "emodiffusion" if stage == "denoiser" else out_dir / stage / "model"
 
 
+def save_vae_stage(out_dir: Path, vae: DualVAE, model_cfg, extra: dict | None = None) -> Path:
+    """The VAE stage's file (what the denoiser stage loads), ``extra`` added to its sidecar."""
+    return save_module(stage_model_path(out_dir, "vae"), vae, kind=KIND_VAE, config=model_cfg.vae.to_json(),
+                       extra={"model_config": model_cfg.to_json(), **(extra or {})}, overwrite=True)
+
+
+def save_adapter_stage(out_dir: Path, adapter: EmotionAdapter, model_cfg, upper_names, extra: dict | None = None) -> Path:
+    """The adapter stage's file, ``extra`` added to its sidecar."""
+    return save_module(stage_model_path(out_dir, "adapter"), adapter, kind=KIND_ADAPTER, config=model_cfg.adapter.to_json(),
+                       extra={"upper_names": list(upper_names), **(extra or {})}, overwrite=True)
+
+
 class VAELoss(nn.Module):
     def __init__(self, vae: DualVAE):
         super().__init__()
@@ -274,9 +286,7 @@ class VAEStage(Stage):
         self.loss, self.trainable = VAELoss(self.vae), self.vae
 
     def export(self) -> Path:
-        mc = self.run.model
-        return save_module(stage_model_path(self.out_dir, "vae"), self.vae, kind=KIND_VAE, config=mc.vae.to_json(),
-                           extra={"model_config": mc.to_json()}, overwrite=True)
+        return save_vae_stage(self.out_dir, self.vae, self.run.model)
 
 
 class AdapterStage(Stage):
@@ -295,9 +305,7 @@ class AdapterStage(Stage):
         self.loss, self.trainable = AdapterLoss(self.adapter, self.regions), self.adapter
 
     def export(self) -> Path:
-        return save_module(stage_model_path(self.out_dir, "adapter"), self.adapter, kind=KIND_ADAPTER,
-                           config=self.run.model.adapter.to_json(), extra={"upper_names": list(self.regions.upper_names)},
-                           overwrite=True)
+        return save_adapter_stage(self.out_dir, self.adapter, self.run.model, self.regions.upper_names)
 
 
 class DenoiserStage(Stage):
