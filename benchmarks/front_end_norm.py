@@ -70,6 +70,7 @@ def main(argv=None) -> int:
 
     from emodiffusion.checkpoint import read_sidecar
     from emodiffusion.data.corpus import Corpus
+    from emodiffusion.data.synth.engines import parse_engines
     from emodiffusion.evaluate import BaselinePredictor
     from emodiffusion.models.baselines.registry import load_baseline
     from emodiffusion.phone_alignment import AlignmentCache
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     t0, load_before = time.time(), os.getloadavg()
     real = L.aligned_clips(args.data, ROOT / "benchmarks" / "results" / "real_speech_alignments")
-    unseen, _ = corpus_clips(Corpus(args.unseen), ["train", "val", "test"], args.unseen_engines.split(","))
+    unseen, _ = corpus_clips(Corpus(args.unseen), ["train", "val", "test"], parse_engines(args.unseen_engines))
     unseen, left_out = align_all(unseen, AlignmentCache(args.unseen / "alignments", L.EXTRA_PRONUNCIATIONS))
     rows = {}
     for norm in args.norms:

@@ -41,12 +41,13 @@ def corpus_clips(corpus, splits: list[str], engines: list[str] | None) -> tuple[
     for rec in (r for s in splits for r in corpus.split(s)):
         if rec.language != "en" or not rec.text:
             continue
-        if engines is not None and (rec.extra or {}).get("engine", "espeak") not in engines:
+        name = (rec.extra or {}).get("engine", "espeak")  # version-1 corpora: all eSpeak
+        if engines is not None and name not in engines:
             continue
         clip = L.RealClip(rec.id, corpus.path(rec.audio), rec.text)
         clip.audio = corpus.load_audio(rec)
         clips.append(clip)
-        engine[rec.id] = (rec.extra or {}).get("engine", "espeak")
+        engine[rec.id] = name
     return clips, engine
 
 
@@ -90,6 +91,7 @@ def main(argv=None) -> int:
     import torch
 
     from emodiffusion.data.corpus import Corpus
+    from emodiffusion.data.synth.engines import parse_engines
     from emodiffusion.phone_alignment import AlignmentCache
     from real_speech_lipsync import build_rows  # noqa: E402  (benchmarks/, the script's own folder)
 
@@ -97,7 +99,7 @@ def main(argv=None) -> int:
     t0, load_before = time.time(), os.getloadavg()
     corpus = Corpus(args.corpus)
     splits = args.split.split(",")
-    clips, engine = corpus_clips(corpus, splits, args.engines.split(",") if args.engines else None)
+    clips, engine = corpus_clips(corpus, splits, parse_engines(args.engines) if args.engines else None)
     aligned, left_out = align_all(clips, AlignmentCache(args.cache or args.corpus / "alignments", L.EXTRA_PRONUNCIATIONS))
     if not aligned:
         raise SystemExit(f"{args.corpus}: no {args.split} clip in English could be aligned")

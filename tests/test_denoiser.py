@@ -86,7 +86,7 @@ def test_bad_shapes():
         den(torch.randn(1, 1, 16), torch.tensor([1]), torch.randn(1, 3, 12), torch.ones(1, 4, dtype=torch.bool))
 
 
-def test_whole_model_generate_and_latent_normaliser():
+def test_whole_model_generate_and_latent_normaliser(monkeypatch):
     from emodiffusion.models.config import (AdapterConfig, AudioEncoderConfig, DenoiserConfig, DiffusionConfig,
                                             DualVAEConfig, ModelConfig, VAEConfig)
     from emodiffusion.models.emodiffusion import EmoDiffusion, LatentNormalizer
@@ -104,6 +104,15 @@ def test_whole_model_generate_and_latent_normaliser():
     assert bs.shape == (2, 8, 51) and mask.sum(1).tolist() == [8, 5] and torch.all(bs[1, 5:] == 0)
     again, _ = model.generate(audio, torch.tensor([640 * 8, 640 * 5]), generator=g())
     assert torch.equal(bs, again)  # eta = 0 and a seeded generator: reproducible
+    # every stack of a generate call runs with layers.inference_kernels on (all-valid masks dropped)
+    from emodiffusion.models import layers
+
+    states, key_padding = [], layers._SkipStack._key_padding
+    monkeypatch.setattr(layers._SkipStack, "_key_padding",
+                        lambda self, m: states.append(layers._FULL_MASKS_DROPPED.get()) or key_padding(self, m))
+    model.generate(audio, generator=g())
+    assert states and all(states) and not layers._FULL_MASKS_DROPPED.get()
+    monkeypatch.undo()
     # generation runs in eval mode whatever the modules' modes, and gives each its own mode back
     # (a model with dropout: in train mode its outputs would differ)
     cfg.denoiser.transformer = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.3)

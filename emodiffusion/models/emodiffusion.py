@@ -122,7 +122,7 @@ class LatentDenoiser(nn.Module):
         """The audio side of a call, computed once per window and reused by every sampling step:
         the projected audio tokens with their positional encoding, and with audio_attention
         "audio_only" (and ``cached``) their keys and values at every block. The mask goes along;
-        the transformer drops it in eval mode when nothing is padded (layers._SkipStack._key_padding)."""
+        while generating the transformer drops it when nothing is padded (layers.inference_kernels)."""
         if audio.ndim != 3:
             raise ValueError(f"audio tokens must be [batch, frames, dim], got {list(audio.shape)}")
         if audio_mask is not None and audio_mask.shape != audio.shape[:2]:
@@ -250,6 +250,7 @@ class EmoDiffusion(nn.Module):
         self.schedule = NoiseSchedule(cfg.diffusion)
 
     @torch.no_grad()
+    @inference_kernels()  # no all-valid padding masks while generating: the fused kernels (layers.py)
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
@@ -280,27 +281,26 @@ class EmoDiffusion(nn.Module):
         if training:
             self.eval()
         try:
-            with inference_kernels():  # no all-valid padding masks: the fused kernels (layers.py)
-                cond, mask = self.audio_encoder(audio, lengths, num_frames)
-                v = self.cfg.vae.vae
-                scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
-                latents = {}
-                for part, denoiser in self.denoisers.items():
-                    prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
+            cond, mask = self.audio_encoder(audio, lengths, num_frames)
+            v = self.cfg.vae.vae
+            scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
+            latents = {}
+            for part, denoiser in self.denoisers.items():
+                prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
 
-                    def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
-                        out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
-                        return self.schedule.output_to_eps(z_t, t, out)
-                    shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
-                    z_T = None
-                    if temperature != 1.0:
-                        if temperature < 0:
-                            raise ValueError(f"temperature must be >= 0, got {temperature}")
-                        z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
-                    z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
-                                             device=audio.device, dtype=cond.dtype, z_T=z_T)
-                    latents[part] = self.latent_norm[part].denormalize(z)
-                return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
+                def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
+                    out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
+                    return self.schedule.output_to_eps(z_t, t, out)
+                shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
+                z_T = None
+                if temperature != 1.0:
+                    if temperature < 0:
+                        raise ValueError(f"temperature must be >= 0, got {temperature}")
+                    z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
+                z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
+                                         device=audio.device, dtype=cond.dtype, z_T=z_T)
+                latents[part] = self.latent_norm[part].denormalize(z)
+            return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
         finally:
             for m in training:
                 m.training = True

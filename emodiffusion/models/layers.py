@@ -13,7 +13,7 @@ import math
 import torch
 from torch import nn
 
-from emodiffusion.models.config import TransformerConfig
+from emodiffusion.models.config import MEL_NORMS, TransformerConfig
 
 
 def sinusoidal_table(positions: torch.Tensor, dim: int) -> torch.Tensor:
@@ -80,8 +80,8 @@ def normalize_window(feats: torch.Tensor, mask: torch.Tensor, sub_frames: int, m
     by its spread); padded frames stay zero and never enter the statistics."""
     if mode == "fixed":
         return feats
-    if mode not in ("window_mean", "window_mean_std"):
-        raise ValueError(f"normalize_window: mode must be fixed, window_mean or window_mean_std, got {mode!r}")
+    if mode not in MEL_NORMS:
+        raise ValueError(f"normalize_window: mode must be one of {', '.join(MEL_NORMS)}, got {mode!r}")
     B, T, D = feats.shape
     x = feats.reshape(B, T * sub_frames, D // sub_frames)
     m = mask.repeat_interleave(sub_frames, dim=1).unsqueeze(-1).to(x.dtype)
