@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from emodiffusion import metrics as M
+from emodiffusion.audio.phones import phone_posteriors
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.data.corpus import ClipRecord, Corpus
 from emodiffusion.pipeline import join_windows, plan_windows
@@ -52,9 +53,10 @@ class BaselinePredictor:
             raise ValueError(f"{enc.sample_rate} Hz is not a whole number of samples per frame at {enc.fps} fps")
         self.samples_per_frame = int(round(spf))
 
-    def _run(self, audio: np.ndarray, frames: int, generator: torch.Generator) -> np.ndarray:
+    def _run(self, audio: np.ndarray, frames: int, generator: torch.Generator, phones=None) -> np.ndarray:
         x = torch.from_numpy(np.ascontiguousarray(audio, dtype=np.float32))[None].to(self.device)
-        out, mask = self.model.generate(x, num_frames=frames, steps=self.steps, generator=generator)
+        kw = {} if phones is None else {"phones": torch.from_numpy(np.ascontiguousarray(phones))[None].to(self.device)}
+        out, mask = self.model.generate(x, num_frames=frames, steps=self.steps, generator=generator, **kw)
         if int(mask.sum()) != frames:
             raise RuntimeError(f"{self.name}: the audio front end gave {int(mask.sum())} frames, expected {frames}")
         return out[0].float().cpu().numpy()
@@ -69,11 +71,15 @@ class BaselinePredictor:
         audio = np.pad(audio, (0, max(0, need - audio.shape[0])))[:need]
         device = self.device if self.device.type == "cuda" else "cpu"
         generator = torch.Generator(device=device).manual_seed(int(seed))
+        # a phone front end hears the whole clip once, as in training, and each window takes its frames
+        encoder = getattr(self.model, "audio_encoder", None)
+        track = phone_posteriors(audio, frames) if getattr(getattr(encoder, "cfg", None), "phones", False) else None
         if self.window is None:
-            return self._run(audio, frames, generator)
+            return self._run(audio, frames, generator, track)
         windows = plan_windows(frames, self.window, self.overlap)
         spf = self.samples_per_frame
-        outputs = [self._run(audio[w.start * spf:w.stop * spf], w.length, generator) for w in windows]
+        outputs = [self._run(audio[w.start * spf:w.stop * spf], w.length, generator,
+                             None if track is None else track[w.start:w.stop]) for w in windows]
         result = join_windows(windows, outputs, frames)
         assert result.shape == (frames, len(MODEL_51))
         return result

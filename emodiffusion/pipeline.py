@@ -38,6 +38,7 @@ from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.models.audio_encoder import speech_envelope
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
+from emodiffusion.audio.phones import phone_posteriors
 from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition, request_for, window_condition
 from emodiffusion.pipeline_settings import MODEL_STEM, PipelineSettings, read_settings, write_pipeline_folder
 from emodiffusion.schedulers import SAMPLERS
@@ -294,6 +295,7 @@ class EmoDiffusionPipeline:
         def samples(w: Window) -> np.ndarray:  # zeros past the end for this window only (no padded copy)
             piece = audio[at(w.start):at(w.stop)]
             return np.pad(piece, (0, at(w.stop) - at(w.start) - len(piece)))
+        phones = phone_posteriors(audio, frames, model_fps) if self.model.cfg.audio.phones else None  # whole clip, as trained
 
         def generate(temperature, average, progress) -> np.ndarray:  # every window, joined as they come
             gen = torch.Generator().manual_seed(int(seed))
@@ -302,7 +304,7 @@ class EmoDiffusionPipeline:
             for b in progress_bar(range(0, len(windows), s.batch_windows), seconds=len(audio) / sr, enabled=progress):
                 chunk = windows[b:b + s.batch_windows]
                 outputs = self.generate_pieces(
-                    [samples(w) for w in chunk],
+                    [samples(w) for w in chunk], phones=None if phones is None else [phones[w.start:w.stop] for w in chunk],
                     generator=gen, frames=[w.length for w in chunk], steps=steps, guidance_scale=guidance_scale,
                     temperature=temperature, average=average, sampler=sampler,
                     emotion=None if cond is None else window_condition(request, cond, b, b + len(chunk)))
@@ -343,13 +345,14 @@ class EmoDiffusionPipeline:
     def generate_pieces(self, pieces: list[np.ndarray], *, generator: torch.Generator, frames: list[int] | None = None,
                         steps: int | None = None, guidance_scale: float | None = None,
                         temperature: float | None = None, average: int | None = None,
-                        emotion: tuple | None = None, sampler: str | None = None) -> list[np.ndarray]:
+                        emotion: tuple | None = None, sampler: str | None = None,
+                        phones: list[np.ndarray] | None = None) -> list[np.ndarray]:
         """One model call for audio pieces at the model's rate -> [frames_i, 51] per piece.
 
         The offline pipeline passes its windows here, emodiffusion.stream its sliding windows.
         ``frames``: each piece's frame count (default: its whole frames); ``emotion``: None, or
         (label or labels [n] or soft weights [n, 9], intensity or intensities [n]); ``sampler``:
-        "ddim" or "dpmpp" (default: the settings').
+        "ddim" or "dpmpp" (default: the settings'); ``phones``: a phone front end's posteriors per piece.
         """
         s, spf = self.settings, self.model.audio_encoder.samples_per_frame
         frames = frames or [int(len(p) // spf) for p in pieces]
@@ -363,6 +366,10 @@ class EmoDiffusionPipeline:
             kw = {"emotion": torch.full((len(pieces),), int(emo), dtype=torch.long) if emo.ndim == 0
                   else torch.from_numpy(emo.astype(np.int64 if emo.ndim == 1 else np.float32)),
                   "intensity": torch.from_numpy(level.copy())}
+        if phones is not None:  # each piece's frames [frames_i, 40], zero past its end (masked)
+            if [len(p) for p in phones] != list(frames):
+                raise ValueError(f"phones: {[len(p) for p in phones]} frames for pieces of {list(frames)} frames")
+            kw["phones"] = torch.from_numpy(np.stack([np.pad(p, ((0, max(frames) - len(p)), (0, 0))) for p in phones])).to(self.device)
         y, _ = self.model.generate(batch.to(self.device), lengths.to(self.device), num_frames=max(frames),
                                    steps=steps or s.steps, generator=generator,
                                    guidance_scale=s.guidance_scale if guidance_scale is None else guidance_scale,

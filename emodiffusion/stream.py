@@ -83,6 +83,9 @@ class StreamGenerator:
         if pipeline.fps != MODEL_FPS or pipeline.sample_rate != SAMPLE_RATE:
             raise ValueError(f"streaming needs a {MODEL_FPS:g} fps, {SAMPLE_RATE} Hz model; this one runs at "
                              f"{pipeline.fps:g} fps, {pipeline.sample_rate} Hz")
+        if pipeline.model.cfg.audio.phones:  # decoding each sliding window would blow the real-time budget
+            raise ValueError("streaming does not run a model with model.audio.phones (its phone recogniser decodes "
+                             "whole clips: 0.06 s per second of audio); use emodiffusion animate, or a model without it")
         self.pipeline = pipeline
         self.layout = StreamLayout.for_lookahead(pipeline.settings.window_frames, lookahead_ms, hop_frames, overlap_frames)
         self.seed = int(seed)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from emodiffusion.models.audio_encoder import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder, prepare_audio
+from emodiffusion.audio.loading import prepare_audio
+from emodiffusion.models.audio_encoder import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder
 from emodiffusion.models.audio_encoder import LogMel, align_to_frames, mel_filterbank
 from emodiffusion.models.layers import MEL_STD_FLOOR
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig

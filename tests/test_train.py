@@ -170,3 +170,29 @@ def test_a_z0_predicting_denoiser_trains_and_generates(corpus, tmp_path):
     assert bs.shape == (1, 12, 51) and torch.isfinite(bs).all()
     log = (out / "denoiser" / "log.csv").read_text().splitlines()
     assert "upper/apt" in log[0] and "mouth/lat" in log[0]
+
+
+def test_a_phone_front_end_trains_from_its_cache_and_resumes_exactly(corpus, tmp_path):
+    pytest.importorskip("pocketsphinx", reason="pocketsphinx not installed (pip install 'emodiffusion[lipsync]')")
+    a, b, cache = tmp_path / "a", tmp_path / "b", tmp_path / "cache"
+    extra = ["model.audio.phones=true", "model.audio.mel_dropout=0.5", "train.augment.enabled=true",
+             "train.augment.speed_prob=1.0", f"data.cache_dir={cache}", "train.denoiser.epochs=2"]
+    import emodiffusion.models.audio_encoder as audio_encoder
+
+    def per_crop(*args, **kw):
+        raise AssertionError("a training crop was decoded instead of read from the clip's cached track")
+    with pytest.MonkeyPatch.context() as patch:  # generating, below, decodes the audio it is given
+        patch.setattr(audio_encoder, "batch_posteriors", per_crop)
+        assert run_training("all", TINY, overrides(corpus, a) + extra)
+        assert len(list(cache.rglob("*.npy"))) == 12  # one track per train and val clip
+        calls = 0
+        while not run_training("all", TINY, overrides(corpus, b) + extra, resume=True, stop_after=2):
+            calls += 1
+            assert calls < 30
+    ta, _ = load_tensors(a / "emodiffusion")
+    tb, _ = load_tensors(b / "emodiffusion")
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)  # mel dropout draws resume with the run
+    model = load_emodiffusion(a / "emodiffusion")
+    assert model.cfg.audio.phones and model.audio_encoder.frozen_dim == 4 * model.cfg.audio.n_mels + 40
+    bs, _ = model.generate(torch.randn(1, 640 * 12) * 0.1, generator=torch.Generator().manual_seed(0))
+    assert bs.shape == (1, 12, 51) and torch.isfinite(bs).all()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emodiffusion.timing import SAMPLE_RATE  # noqa: F401 (re-exported: audio is read at this rate by default)
+from emodiffusion.timing import SAMPLE_RATE  # audio is read at this rate by default
 
 
 
@@ -102,3 +102,18 @@ def load_audio(
     mono = to_mono(data)
     check_samples(mono, where=str(path), max_duration=max_duration, sr=sr)
     return resample(mono, sr, sample_rate)
+
+
+def prepare_audio(source, sample_rate: int | None = None, *, target_rate: int = SAMPLE_RATE):
+    """A path (any format ``load_audio`` reads) or an array or tensor [S] / [S, channels] at
+    ``sample_rate`` -> a mono float32 torch tensor [S] at ``target_rate``."""
+    import torch
+
+    if isinstance(source, (str, Path)):
+        return torch.from_numpy(load_audio(source, target_rate))
+    if sample_rate is None:
+        raise ValueError("prepare_audio: an array needs its sample_rate")
+    arr = source.detach().cpu().numpy() if isinstance(source, torch.Tensor) else np.asarray(source)
+    mono = to_mono(arr)
+    check_samples(mono, where="audio array", sr=sample_rate)
+    return torch.from_numpy(resample(mono, sample_rate, target_rate))

@@ -15,6 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from emodiffusion import fileio
+from emodiffusion.audio.phones import PHONES, RECOGNISER, phone_posteriors
 from emodiffusion.data.corpus import Corpus, CorpusError
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.timing import FPS, SAMPLE_RATE, WINDOW_FRAMES
@@ -67,6 +68,7 @@ class ClipDataset(Dataset):
         feature_key: str | None = None,
         cache_dir: str | Path | None = None,
         preload: bool = True,
+        phones: bool = False,
     ):
         if crop not in ("random", "start", "none"):
             raise ValueError(f"crop must be 'random', 'start' or 'none', not {crop!r}")
@@ -90,6 +92,13 @@ class ClipDataset(Dataset):
             if feature_key is None or cache_dir is None:
                 raise ValueError("feature_fn needs feature_key and cache_dir (features are cached on disk)")
             self.cache = FeatureCache(cache_dir, feature_key)
+        self.phone_cache = None  # phone posteriors of each whole clean clip, cropped as the frames are
+        if phones:
+            if cache_dir is None:
+                raise ValueError("phones=True (model.audio.phones) needs a cache_dir for the phone tracks (data.cache_dir)")
+            if self.sample_rate != SAMPLE_RATE:
+                raise CorpusError(f"{corpus_dir}: model.audio.phones needs {SAMPLE_RATE} Hz audio, the corpus has {self.sample_rate} Hz")
+            self.phone_cache = FeatureCache(cache_dir, f"phones|{RECOGNISER}|fps={self.fps}")
         # Corpora of the paper's size (~2,000 x 4 s) fit in memory easily: load once.
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.preload = preload
@@ -145,6 +154,13 @@ class ClipDataset(Dataset):
         if self.feature_fn is not None:
             feats = self._features(i, audio, n)
             item["features"] = torch.from_numpy(np.ascontiguousarray(feats[start:start + length]))
+        if self.phone_cache is not None:
+            track = self.phone_cache.get(rec.id, self.corpus.path(rec.audio),
+                                         lambda: phone_posteriors(audio, n, self.fps, where=f"clip {rec.id}"))
+            if track.shape != (n, len(PHONES)):
+                raise CorpusError(f"clip {rec.id}: its cached phone track in {self.phone_cache.dir} has shape {track.shape}, "
+                                  f"expected ({n}, {len(PHONES)}); delete that folder to decode again")
+            item["phones"] = torch.from_numpy(np.ascontiguousarray(track[start:start + length]))
         return item
 
 
@@ -172,10 +188,10 @@ def collate_clips(items: list[dict]) -> dict:
         "emotion": torch.stack([it["emotion"] for it in items]),
         "intensity": torch.stack([it["intensity"] for it in items]),
     }
-    if "features" in items[0]:
-        D = items[0]["features"].shape[1]
-        feats = torch.zeros(B, L, D)
-        for b, it in enumerate(items):
-            feats[b, : it["features"].shape[0]] = it["features"]
-        out["features"] = feats
+    for key in ("features", "phones"):  # per-frame inputs beside the audio, zero-padded
+        if key in items[0]:
+            feats = torch.zeros(B, L, items[0][key].shape[1])
+            for b, it in enumerate(items):
+                feats[b, : it[key].shape[0]] = it[key]
+            out[key] = feats
     return out

@@ -30,10 +30,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.audio.loading import check_samples, load_audio, resample, to_mono
+from emodiffusion.audio.phones import PHONES, RECOGNISER, batch_posteriors
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder, lengths_to_mask, normalize_window
-from emodiffusion.timing import SAMPLE_RATE, samples_per_frame
+from emodiffusion.timing import samples_per_frame
 
 
 # -- features ------------------------------------------------------------------------------------
@@ -166,19 +166,6 @@ def is_integer_ratio(a: float, b: float) -> bool:
 
 
 # -- encoders ------------------------------------------------------------------------------------
-def prepare_audio(source, sample_rate: int | None = None, *, target_rate: int = SAMPLE_RATE) -> torch.Tensor:
-    """A path (any format emodiffusion.audio.loading reads) or an array [S] / [S, channels] at
-    ``sample_rate`` -> a mono float32 tensor [S] at ``target_rate``."""
-    if isinstance(source, (str, Path)):
-        return torch.from_numpy(load_audio(source, target_rate))
-    if sample_rate is None:
-        raise ValueError("prepare_audio: an array needs its sample_rate")
-    arr = source.detach().cpu().numpy() if isinstance(source, torch.Tensor) else np.asarray(source)
-    mono = to_mono(arr)
-    check_samples(mono, where="audio array", sr=sample_rate)
-    return torch.from_numpy(resample(mono, sample_rate, target_rate))
-
-
 class AudioEncoder(nn.Module):
     """The common interface. Subclasses set ``frozen_dim`` and implement the two halves."""
 
@@ -209,8 +196,8 @@ class AudioEncoder(nn.Module):
         frames = frames.clamp(max=T)
         return lengths, frames, T, lengths_to_mask(frames, T).to(audio.device)
 
-    def encode_frozen(self, audio: torch.Tensor, lengths: torch.Tensor | None = None,
-                      num_frames: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode_frozen(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, num_frames: int | None = None,
+                      phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] (+ valid samples per clip) -> (features [B, T, frozen_dim], valid-mask [B, T])."""
         raise NotImplementedError
 
@@ -218,9 +205,9 @@ class AudioEncoder(nn.Module):
         """The trainable part: features [B, T, frozen_dim] -> embeddings [B, T, out_dim] (0 where padded)."""
         raise NotImplementedError
 
-    def forward(self, audio: torch.Tensor, lengths: torch.Tensor | None = None,
-                num_frames: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        features, mask = self.encode_frozen(audio, lengths, num_frames)
+    def forward(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, num_frames: int | None = None,
+                phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        features, mask = self.encode_frozen(audio, lengths, num_frames, phones)
         return self.project(features, mask), mask
 
     @property
@@ -254,7 +241,7 @@ class MelAudioEncoder(AudioEncoder):
         self.exact_hop = is_integer_ratio(cfg.sample_rate, sub_rate)
         self.logmel = LogMel(cfg.sample_rate, cfg.n_fft, cfg.win_length, int(round(hop)) if self.exact_hop else cfg.sample_rate // 100,
                              cfg.n_mels)
-        self.frozen_dim = cfg.sub_frames * cfg.n_mels
+        self.frozen_dim = cfg.sub_frames * cfg.n_mels + (len(PHONES) if cfg.phones else 0)  # phones last
         d = cfg.out_dim
         self.input_proj = nn.Linear(self.frozen_dim, d)
         pad = cfg.conv_kernel // 2
@@ -266,9 +253,11 @@ class MelAudioEncoder(AudioEncoder):
     def feature_key(self) -> str:
         c = self.cfg
         norm = "" if c.mel_norm == "fixed" else f"|norm={c.mel_norm}"  # the shipped keys unchanged
+        norm += f"|phones={RECOGNISER}" if c.phones else ""
         return f"logmel|sr={c.sample_rate}|fps={c.fps}|sub={c.sub_frames}|mels={c.n_mels}|fft={c.n_fft}|win={c.win_length}{norm}"
 
-    def encode_frozen(self, audio, lengths=None, num_frames=None):
+    def encode_frozen(self, audio, lengths=None, num_frames=None, phones=None):
+        """``phones`` [B, T, len(PHONES)]: precomputed posteriors (a training cache); else decoded here."""
         lengths, frames, T, mask = self._frame_layout(audio, lengths, num_frames)
         sub = self.cfg.sub_frames
         # zero everything past each clip's end so padding cannot leak into the last frames
@@ -276,11 +265,22 @@ class MelAudioEncoder(AudioEncoder):
         logmel = self.logmel(audio * sample_mask)
         if not self.exact_hop:
             logmel = align_to_frames(logmel, self.sample_rate / self.logmel.hop_length, self.fps * sub, T * sub)
-        feats = stack_subframes(logmel, sub, T) * mask.unsqueeze(-1).to(logmel.dtype)
-        return normalize_window(feats, mask, sub, self.cfg.mel_norm), mask
+        feats = normalize_window(stack_subframes(logmel, sub, T) * mask.unsqueeze(-1).to(logmel.dtype), mask, sub,
+                                 self.cfg.mel_norm)
+        if self.cfg.phones:
+            if phones is None:  # each clip's valid samples alone, as the training cache decoded them
+                phones = batch_posteriors(audio, lengths, frames, T, self.fps)
+            if tuple(phones.shape) != (audio.shape[0], T, len(PHONES)):
+                raise ValueError(f"phones must be [batch, {T}, {len(PHONES)}], got {list(phones.shape)}")
+            feats = torch.cat([feats, phones.to(feats) * mask.unsqueeze(-1).to(feats.dtype)], dim=-1)
+        return feats, mask
 
     def project(self, features, mask):
         m = mask.unsqueeze(-1).to(features.dtype)
+        if self.training and self.cfg.mel_dropout > 0:  # whole clips heard through their phones only
+            keep = (torch.rand(features.shape[0], 1, 1, device=features.device) >= self.cfg.mel_dropout).to(features.dtype)
+            n = self.cfg.sub_frames * self.cfg.n_mels
+            features = torch.cat([features[..., :n] * keep, features[..., n:]], dim=-1)
         h = F.gelu(self.input_proj(features)) * m
         for conv in self.convs:  # residual convs; re-masked so zero padding matches a lone clip
             h = (h + F.gelu(conv(h.transpose(1, 2)).transpose(1, 2))) * m
@@ -371,7 +371,7 @@ class Wav2Vec2AudioEncoder(AudioEncoder):
         hidden = out.last_hidden_state if self.cfg.layer is None else out.hidden_states[self.cfg.layer]
         return align_to_frames(hidden.float(), self.feature_rate, self.fps, frames)[0]
 
-    def encode_frozen(self, audio, lengths=None, num_frames=None):
+    def encode_frozen(self, audio, lengths=None, num_frames=None, phones=None):  # phones: mel only
         lengths, frames, T, mask = self._frame_layout(audio, lengths, num_frames)
         feats = audio.new_zeros(audio.shape[0], T, self.frozen_dim, dtype=torch.float32)
         for b in range(audio.shape[0]):  # one clip at a time: padding must not change its features

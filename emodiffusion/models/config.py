@@ -114,6 +114,12 @@ class AudioEncoderConfig(JsonMixin):
     # average spectrum (what differs most between synthetic and human voices) no longer reaches
     # the model; "window_mean_std" also divides by each band's spread over the window.
     mel_norm: str = "fixed"
+    # True: pocketsphinx's phone posteriors per frame (emodiffusion.audio.phones) join the log-mel
+    # features: a recogniser trained on human voices tells the mouth which sound it hears.
+    phones: bool = False
+    # with phones: the share of training clips whose log-mel features are zeroed, so the phones
+    # alone must place the mouth (the recogniser hears human voices better than synthetic ones)
+    mel_dropout: float = 0.0
     transformer: TransformerConfig = field(default_factory=lambda: TransformerConfig(layers=2, ff_dim=512, dropout=0.0))
     # wav2vec2
     model_dir: str | None = None   # a local Hugging Face folder; never downloaded
@@ -127,6 +133,13 @@ class AudioEncoderConfig(JsonMixin):
         check(self.conv_kernel % 2 == 1, f"{where}.conv_kernel", "must be odd (centred convolution)")
         check(self.mel_norm in MEL_NORMS, f"{where}.mel_norm", f"must be one of {', '.join(MEL_NORMS)}, got {self.mel_norm!r}")
         check(self.kind == "mel" or self.mel_norm == "fixed", f"{where}.mel_norm", "applies to kind 'mel' only")
+        check(isinstance(self.phones, bool), f"{where}.phones", f"must be true or false, got {self.phones!r}")
+        check(self.kind == "mel" or not self.phones, f"{where}.phones", "applies to kind 'mel' only")
+        check(not self.phones or self.sample_rate == 16000, f"{where}.phones",
+              f"the phone recogniser hears 16000 Hz audio, but sample_rate is {self.sample_rate}")
+        check(isinstance(self.mel_dropout, (int, float)) and 0.0 <= self.mel_dropout < 1.0, f"{where}.mel_dropout",
+              f"must be in [0, 1), got {self.mel_dropout!r}")
+        check(self.mel_dropout == 0.0 or self.phones, f"{where}.mel_dropout", "needs phones: true (else nothing is left to hear)")
         if self.kind == "wav2vec2":
             check(bool(self.model_dir), f"{where}.model_dir", "the wav2vec2 encoder needs a local model folder")
         if self.transformer.layers > 0:

@@ -255,7 +255,8 @@ class EmoDiffusion(nn.Module):
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,
                  generator: torch.Generator | None = None,
-                 temperature: float = 1.0, average: int = 1, sampler: str = "ddim") -> tuple[torch.Tensor, torch.Tensor]:
+                 temperature: float = 1.0, average: int = 1, sampler: str = "ddim",
+                 phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]).
 
         ``temperature`` scales the starting noise of DDIM: 1 samples the learned distribution
@@ -264,7 +265,8 @@ class EmoDiffusion(nn.Module):
         ``average`` > 1 draws that many samples per audio and returns their frame-wise mean: an
         estimate of the expected motion given the audio (what FBE rewards, docs/metrics.md), at
         ``average`` times the cost. ``sampler``: "ddim" or "dpmpp" (DPM-Solver++(2M)),
-        emodiffusion.schedulers.SAMPLERS.
+        emodiffusion.schedulers.SAMPLERS. ``phones`` [B, T, 40]: with ``audio.phones``, the phone
+        posteriors of each piece (cut from its whole clip's); None decodes each piece alone.
         """
         if average < 1:
             raise ValueError(f"average must be >= 1, got {average}")
@@ -273,7 +275,7 @@ class EmoDiffusion(nn.Module):
             rep = lambda v: None if v is None else v.repeat_interleave(average, dim=0)
             y, mask = self.generate(rep(audio), rep(lengths), num_frames=num_frames, emotion=rep(emotion),
                                     intensity=rep(intensity), steps=steps, eta=eta, guidance_scale=guidance_scale,
-                                    generator=generator, temperature=temperature, sampler=sampler)
+                                    generator=generator, temperature=temperature, sampler=sampler, phones=rep(phones))
             return y.reshape(B, average, *y.shape[1:]).mean(1), mask[::average]
         # eval mode for generation, each module's own mode restored after; skipped when already in
         # eval (a full .eval() / .train() pass over the modules costs 3 ms, about 3 % of a 10-s call)
@@ -281,7 +283,7 @@ class EmoDiffusion(nn.Module):
         if training:
             self.eval()
         try:
-            cond, mask = self.audio_encoder(audio, lengths, num_frames)
+            cond, mask = self.audio_encoder(audio, lengths, num_frames, phones=phones)
             v = self.cfg.vae.vae
             scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
             latents = {}
@@ -311,7 +313,7 @@ def upgrade_saved_config(config: dict) -> dict:
 
     VAE channel standardisation (``normalize``) came later; checkpoints without the key ran
     without it and have no statistics to load. ``denoiser.audio_attention`` too: "joint"; and
-    ``audio.mel_norm``: "fixed" (the one log-mel map there was).
+    ``audio.mel_norm``: "fixed" (the one log-mel map there was); ``audio.phones``: false (and ``mel_dropout`` 0).
     """
     vae = config.get("vae", {}).get("vae")
     if isinstance(vae, dict) and "normalize" not in vae:
@@ -322,6 +324,9 @@ def upgrade_saved_config(config: dict) -> dict:
     audio = config.get("audio")
     if isinstance(audio, dict) and "mel_norm" not in audio:
         config = {**config, "audio": {**audio, "mel_norm": "fixed"}}
+    audio = config.get("audio")
+    if isinstance(audio, dict) and "phones" not in audio:
+        config = {**config, "audio": {**audio, "phones": False, "mel_dropout": 0.0}}
     return config
 
 

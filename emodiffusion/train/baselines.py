@@ -43,7 +43,7 @@ def train_baseline(name: str, run: RunConfig, cfg=None, *, resume: bool = False,
                    stop_after: int | None = None, stage_cfgs: dict[str, StageConfig] | None = None) -> Path | None:
     """Train every stage of baseline ``name``; the saved model's path, or None if stopped early."""
     from emodiffusion.train.loop import Trainer, setup_distributed
-    from emodiffusion.train.stages import augmenter, make_datasets
+    from emodiffusion.train.stages import augmenter, feature_cache_dir, make_datasets
 
     cfg = cfg if cfg is not None else baseline_config(name, run)
     out = baseline_dir(run, name)
@@ -57,8 +57,8 @@ def train_baseline(name: str, run: RunConfig, cfg=None, *, resume: bool = False,
     enc = model.audio_encoder
     spf = round(samples_per_frame(enc.sample_rate, enc.fps))
     use_cache = cfg.audio.kind == "wav2vec2" and not run.train.augment.enabled
-    cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else Path(run.train.out_dir) / "feature-cache"
-    train_ds, val_ds = make_datasets(run, feature_encoder=enc if use_cache else None, cache_dir=cache_dir)
+    train_ds, val_ds = make_datasets(run, feature_encoder=enc if use_cache else None, cache_dir=feature_cache_dir(run),
+                                     phones=cfg.audio.phones)
     prepare = augmenter(run, enc.sample_rate, spf) if run.train.augment.enabled else None
     for stage in model.stages:
         stage_cfg = (stage_cfgs or {}).get(stage) or getattr(run.train, STAGE_BUDGET[stage])

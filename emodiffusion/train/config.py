@@ -27,7 +27,7 @@ class DataConfig:
     train_split: str = "train"
     val_split: str = "val"           # skipped when the corpus has no clip in it
     max_frames: int = WINDOW_FRAMES  # random crops of at most this many frames (saved with the model)
-    cache_dir: str | None = None     # frozen audio features (wav2vec2); default <out_dir>/feature-cache
+    cache_dir: str | None = None     # frozen audio features (wav2vec2), phone tracks; default <out_dir>/feature-cache
 
 
 @dataclass

@@ -106,7 +106,8 @@ class DenoiserLoss(nn.Module):
             feats, audio_mask = batch["features"], mask
         else:
             spf = round(samples_per_frame(enc.sample_rate, enc.fps))
-            feats, audio_mask = enc.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
+            feats, audio_mask = enc.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1],
+                                                  phones=batch.get("phones"))  # the dataset's cached track, if any
         cond = enc.project(feats, audio_mask)
         regions = m.vae.split(frames)
         out: dict[str, torch.Tensor] = {}
@@ -231,11 +232,14 @@ def adapter_reads_reconstructions(model: EmoDiffusion, dataset: ClipDataset, dev
     return {"clips": n, "accuracy_ground_truth": hits_gt / n, "accuracy_vae_reconstruction": hits_rec / n}
 
 
-def make_datasets(run: RunConfig, *, feature_encoder=None, cache_dir: Path | None = None):
-    """(train, val or None); wav2vec2 features come from the on-disk cache unless augmenting."""
+def make_datasets(run: RunConfig, *, feature_encoder=None, cache_dir: Path | None = None, phones: bool = False):
+    """(train, val or None); wav2vec2 features come from the on-disk cache unless augmenting, and
+    with ``phones`` each clip's phone track too (decoding every crop would be too slow)."""
     kw = {}
     if feature_encoder is not None:
         kw = dict(feature_fn=feature_encoder.feature_fn(), feature_key=feature_encoder.feature_key, cache_dir=cache_dir)
+    if phones:
+        kw.update(phones=True, cache_dir=cache_dir or feature_cache_dir(run))
     d = run.data
     if not d.corpus:
         raise ValueError("data.corpus is not set: pass data.corpus=/path/to/corpus")
@@ -247,15 +251,23 @@ def make_datasets(run: RunConfig, *, feature_encoder=None, cache_dir: Path | Non
     return train, val
 
 
+def feature_cache_dir(run: RunConfig) -> Path:
+    return Path(run.data.cache_dir) if run.data.cache_dir else Path(run.train.out_dir) / "feature-cache"
+
+
 def augmenter(run: RunConfig, sample_rate: int, samples_per_frame: int):
     cfg = run.train.augment
 
     def prepare(items: list[dict], g: torch.Generator) -> list[dict]:
         out = []
         for it in items:
-            audio, bs = augment_clip(it["audio"], it["blendshapes"], cfg, g, sample_rate=sample_rate,
-                                     samples_per_frame=samples_per_frame)
-            out.append({**it, "audio": audio, "blendshapes": bs})
+            # a phone track rides with the blendshapes, so speed perturbation stretches both alike
+            C = it["blendshapes"].shape[1]
+            frames = it["blendshapes"] if "phones" not in it else torch.cat([it["blendshapes"], it["phones"]], 1)
+            audio, frames = augment_clip(it["audio"], frames, cfg, g, sample_rate=sample_rate,
+                                         samples_per_frame=samples_per_frame)
+            out.append({**it, "audio": audio, "blendshapes": frames[:, :C],
+                        **({"phones": frames[:, C:]} if "phones" in it else {})})
         return out
     return prepare
 
@@ -325,7 +337,7 @@ class DenoiserStage(Stage):
                                         f"(emodiffusion train {name} ...) with the same out_dir")
             load_module(path, module, kind=kind)
         model.to(device)
-        self.datasets = make_datasets(run, feature_encoder=None)
+        self.datasets = make_datasets(run, phones=mc.audio.phones)
         fit_latent_normalizers(model, self.datasets[0], device)
         if sc.lambda_apt > 0:
             warn_if_adapter_cannot_read(adapter_reads_reconstructions(model, self.datasets[0], device))
@@ -338,8 +350,7 @@ class DenoiserStage(Stage):
             self.trainable["audio_motion_head"] = self.loss.audio_motion_head
         enc = model.audio_encoder
         if mc.audio.kind == "wav2vec2" and not run.train.augment.enabled:  # frozen features from a disk cache
-            cache_dir = Path(run.data.cache_dir) if run.data.cache_dir else out_dir / "feature-cache"
-            self.datasets = make_datasets(run, feature_encoder=enc, cache_dir=cache_dir)
+            self.datasets = make_datasets(run, feature_encoder=enc, cache_dir=feature_cache_dir(run))
         if run.train.augment.enabled:
             self.prepare = augmenter(run, enc.sample_rate, round(samples_per_frame(enc.sample_rate, enc.fps)))
 

@@ -240,13 +240,14 @@ class CodeTalkerBaseline(nn.Module):
 
     @torch.no_grad()
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
-                 steps: int | None = None, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                 steps: int | None = None, generator: torch.Generator | None = None,
+                 phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]); deterministic
         (``steps`` and ``generator`` are accepted for the common interface and unused)."""
         was_training = self.training
         self.eval()
         try:
-            cond, mask = self.audio_encoder(audio, lengths, num_frames)
+            cond, mask = self.audio_encoder(audio, lengths, num_frames, phones=phones)  # phones: a phone front end's
             codes = self.code_logits(cond, mask).argmax(-1)
             return self.vq.decode_codes(codes, mask), mask
         finally:

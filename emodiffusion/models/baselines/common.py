@@ -59,7 +59,8 @@ def audio_condition(encoder: nn.Module, batch: dict) -> tuple[torch.Tensor, torc
     if "features" in batch:
         return encoder.project(batch["features"], mask), mask
     spf = round(samples_per_frame(encoder.sample_rate, encoder.fps))
-    feats, audio_mask = encoder.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1])
+    feats, audio_mask = encoder.encode_frozen(batch["audio"], batch["lengths"] * spf, num_frames=mask.shape[1],
+                                              phones=batch.get("phones"))  # the dataset's cached track, if any
     if not torch.equal(audio_mask, mask):
         raise ValueError(f"audio gives {audio_mask.sum(1).tolist()} frames per clip but the blendshapes have "
                          f"{mask.sum(1).tolist()}; the batch's audio and motion do not line up")

@@ -97,12 +97,13 @@ class FaceDiffuserBaseline(nn.Module):
 
     @torch.no_grad()
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
-                 steps: int | None = None, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                 steps: int | None = None, generator: torch.Generator | None = None,
+                 phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]); noise from ``generator``."""
         was_training = self.training
         self.eval()
         try:
-            cond, mask = self.audio_encoder(audio, lengths, num_frames)
+            cond, mask = self.audio_encoder(audio, lengths, num_frames, phones=phones)  # phones: a phone front end's
             B, L = mask.shape
             x0 = self.diffusion.sample(lambda x_t, t: self.denoise(zero_padding(x_t, mask), t, cond, mask),
                                        (B, L, NUM_CHANNELS), steps=steps, generator=generator,

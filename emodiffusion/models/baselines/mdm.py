@@ -119,12 +119,13 @@ class MDMBaseline(nn.Module):
 
     @torch.no_grad()
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
-                 steps: int | None = None, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                 steps: int | None = None, generator: torch.Generator | None = None,
+                 phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """audio [B, S] at 16 kHz -> (blendshapes [B, T, 51], valid-mask [B, T]); noise from ``generator``."""
         was_training = self.training
         self.eval()
         try:
-            cond, mask = self.audio_encoder(audio, lengths, num_frames)
+            cond, mask = self.audio_encoder(audio, lengths, num_frames, phones=phones)  # phones: a phone front end's
             B, L = mask.shape
             scale = self.cfg.guidance_scale
 
