@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from emodiffusion import fileio
-from emodiffusion.audio.loading import SAMPLE_RATE
+from emodiffusion.audio.phones import pocketsphinx_decoder, to_pcm16
 
 ALIGNER_FRAME_S = 0.01  # pocketsphinx's frame: 10 ms
 SILENCE_PHONE = "SIL"
@@ -65,7 +65,7 @@ def pcm16(audio: np.ndarray) -> bytes:
     a = np.asarray(audio, dtype=np.float64)
     if a.ndim != 1:
         raise AlignmentError(f"expected mono audio [samples], got shape {a.shape}")
-    return (np.clip(a, -1.0, 1.0) * 32767.0).round().astype("<i2").tobytes()
+    return to_pcm16(a)
 
 
 _DECODER = None
@@ -74,14 +74,9 @@ _DECODER = None
 def _decoder():
     global _DECODER
     if _DECODER is None:
-        try:
-            from pocketsphinx import Decoder
-        except ImportError:
-            raise AlignmentError("pocketsphinx is not installed: pip install 'emodiffusion[lipsync]' "
-                                 "(or pip install 'pocketsphinx>=5')") from None
         # bestpath off: its lattice can give a phone fewer frames than its HMM states, and the
         # second (phone) pass then fails (pocketsphinx PR 500 does the same inside the library)
-        _DECODER = Decoder(lm=None, loglevel="FATAL", samprate=float(SAMPLE_RATE), bestpath=False)
+        _DECODER = pocketsphinx_decoder("forced alignment", AlignmentError, lm=None, bestpath=False)
     return _DECODER
 
 

@@ -33,17 +33,31 @@ RECOGNISER = "pocketsphinx allphone, en-us model, default weights, shares v2"  #
 _DECODER = None
 
 
+def pocketsphinx_decoder(what: str, error=ImportError, **options):
+    """A pocketsphinx Decoder at the project's rate (``options`` its settings; ``what`` needs it)."""
+    try:
+        from pocketsphinx import Decoder
+    except ImportError:
+        raise error(f"{what} needs pocketsphinx: pip install 'emodiffusion[lipsync]' "
+                    "(or pip install 'pocketsphinx>=5')") from None
+    return Decoder(loglevel="FATAL", samprate=float(SAMPLE_RATE), **options)
+
+
+def to_pcm16(audio: np.ndarray) -> bytes:
+    """The 16-bit little-endian samples pocketsphinx reads, from float audio in -1..1."""
+    return (np.clip(np.asarray(audio, dtype=np.float64), -1.0, 1.0) * 32767.0).round().astype("<i2").tobytes()
+
+
 def _decoder():
     global _DECODER
     if _DECODER is None:
         try:
-            from pocketsphinx import Decoder, get_model_path
+            from pocketsphinx import get_model_path
+            lm = os.path.join(get_model_path(), "en-us", "en-us-phone.lm.bin")
         except ImportError:
-            raise ImportError("model.audio.phones needs pocketsphinx: pip install 'emodiffusion[lipsync]' "
-                              "(or pip install 'pocketsphinx>=5')") from None
-        lm = os.path.join(get_model_path(), "en-us", "en-us-phone.lm.bin")
+            lm = None  # pocketsphinx_decoder says what to install
         # cmn "batch": the cepstral mean of this utterance alone, not a running one
-        _DECODER = Decoder(allphone=lm, lm=None, loglevel="FATAL", samprate=float(SAMPLE_RATE), bestpath=False, cmn="batch")
+        _DECODER = pocketsphinx_decoder("model.audio.phones", allphone=lm, lm=None, bestpath=False, cmn="batch")
     return _DECODER
 
 
@@ -63,7 +77,7 @@ def recognise(audio: np.ndarray, where: str = "audio") -> list[tuple[int, int, i
         raise ValueError(f"{where}: phone recognition expects mono audio [samples], got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{where}: phone recognition: the audio has non-finite samples")
-    pcm = (np.clip(a, -1.0, 1.0) * 32767.0).round().astype("<i2").tobytes()
+    pcm = to_pcm16(a)
     global _DECODER
     dec = _decoder()
     try:
