@@ -28,7 +28,6 @@ import argparse
 import copy
 import os
 import platform
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -40,6 +39,7 @@ from emodiffusion.models.audio_cache import prefix_through_stack
 from emodiffusion.models.emodiffusion import LatentDenoiser
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
 from animate_speed import test_signal
+from interleaved import interleaved_times
 
 
 def cpu_flags() -> list[str]:
@@ -147,15 +147,7 @@ def main(argv=None) -> int:
     for name, fn in variants.items():
         if not name.startswith(("audio_only", "prefix_alone")):
             diffs[name] = float((fn() - ref).abs().max())
-    times = {k: [] for k in variants}
-    for fn in variants.values():
-        fn()
-    for _ in range(a.runs):
-        for k, fn in variants.items():
-            t0 = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t0)
-    med = {k: statistics.median(x) for k, x in times.items()}
+    times, med = interleaved_times(variants, a.runs)
     # bf16 through the whole pipeline: the change in the blendshapes
     fp32 = pipe(audio, 16000, seed=0, sampler="dpmpp", steps=10).values
     with torch.autocast("cpu", dtype=torch.bfloat16):

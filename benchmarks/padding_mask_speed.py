@@ -14,10 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
-import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +26,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from animate_speed import test_signal  # noqa: E402
 from emodiffusion import fileio  # noqa: E402
+from interleaved import interleaved_times, speed_meta  # noqa: E402  (benchmarks/, the script's own folder)
 from emodiffusion.models import layers  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 
@@ -47,26 +45,19 @@ def main(argv=None) -> int:
     dropping = layers._SkipStack._key_padding
     variants = {"mask kept (before)": lambda self, mask: layers.padding_mask(mask), "mask dropped (shipped)": dropping}
     load_before = os.getloadavg()[0]
-    out, times = {}, {k: [] for k in variants}
+
+    def face(fn):  # the face with one way of taking the mask
+        layers._SkipStack._key_padding = fn
+        return np.asarray(pipe.predict(audio, frames, seed=0))
     try:
-        for name, fn in variants.items():  # warm-up, and the outputs compared
-            layers._SkipStack._key_padding = fn
-            out[name] = np.asarray(pipe.predict(audio, frames, seed=0))
-        for _ in range(a.rounds):
-            for name, fn in variants.items():
-                layers._SkipStack._key_padding = fn
-                t = time.perf_counter()
-                pipe.predict(audio, frames, seed=0)
-                times[name].append(time.perf_counter() - t)
+        out = {name: face(fn) for name, fn in variants.items()}  # warm-up, and the outputs compared
+        times, med = interleaved_times({name: (lambda fn=fn: face(fn)) for name, fn in variants.items()}, a.rounds,
+                                       warm_up=False)
     finally:
         layers._SkipStack._key_padding = dropping
-    med = {k: float(np.median(v)) for k, v in times.items()}
     kept, dropped = med["mask kept (before)"], med["mask dropped (shipped)"]
     diff = float(np.abs(out["mask kept (before)"] - out["mask dropped (shipped)"]).max())
-    meta = {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
-            "threads": a.threads, "seconds_of_audio": a.seconds, "rounds": a.rounds,
-            "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]}}
+    meta = speed_meta(a.threads, load_before, seconds_of_audio=a.seconds, rounds=a.rounds)
     fileio.write_json(a.out.with_suffix(".json"), {"meta": meta, "seconds": times, "median": med,
                                                    "ratio_dropped_to_kept": dropped / kept, "max_abs_change": diff},
                       overwrite=True)

@@ -14,13 +14,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
-import time
-from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,6 +25,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from animate_speed import test_signal  # noqa: E402
 from emodiffusion import fileio  # noqa: E402
+from interleaved import interleaved_times, speed_meta  # noqa: E402  (benchmarks/, the script's own folder)
 from emodiffusion.audio.phones import phone_posteriors  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 
@@ -52,20 +49,9 @@ def main(argv=None) -> int:
             "phones pipeline": lambda: phones.predict(audio, frames, seed=0),
             "phone recogniser alone": lambda: phone_posteriors(audio, frames)}
     load_before = os.getloadavg()[0]
-    for fn in runs.values():  # warm-up
-        fn()
-    times = {k: [] for k in runs}
-    for _ in range(a.rounds):
-        for name, fn in runs.items():
-            t = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t)
-    med = {k: float(np.median(v)) for k, v in times.items()}
+    times, med = interleaved_times(runs, a.rounds)
     ratio = med["phones pipeline"] / med["shipped pipeline"]
-    meta = {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
-            "threads": a.threads, "seconds_of_audio": a.seconds, "rounds": a.rounds, "phones_pipeline": str(a.phones),
-            "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]}}
+    meta = speed_meta(a.threads, load_before, seconds_of_audio=a.seconds, rounds=a.rounds, phones_pipeline=str(a.phones))
     fileio.write_json(a.out.with_suffix(".json"), {"meta": meta, "seconds": times, "median": med,
                                                    "ratio_phones_to_shipped": ratio}, overwrite=True)
     rows = "".join(f"| {k} | {v:.3f} |\n" for k, v in med.items())

@@ -16,7 +16,6 @@ import torch
 from torch import nn
 
 from emodiffusion import metrics as M
-from emodiffusion.audio.phones import phone_posteriors
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.data.corpus import ClipRecord, Corpus
 from emodiffusion.pipeline import join_windows, plan_windows
@@ -71,9 +70,7 @@ class BaselinePredictor:
         audio = np.pad(audio, (0, max(0, need - audio.shape[0])))[:need]
         device = self.device if self.device.type == "cuda" else "cpu"
         generator = torch.Generator(device=device).manual_seed(int(seed))
-        # a phone front end hears the whole clip once, as in training, and each window takes its frames
-        encoder = getattr(self.model, "audio_encoder", None)
-        track = phone_posteriors(audio, frames) if getattr(getattr(encoder, "cfg", None), "phones", False) else None
+        track = self.model.audio_encoder.clip_phones(audio, frames)  # a phone front end's, cut per window below
         if self.window is None:
             return self._run(audio, frames, generator, track)
         windows = plan_windows(frames, self.window, self.overlap)

@@ -38,7 +38,6 @@ from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.models.audio_encoder import speech_envelope
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
-from emodiffusion.audio.phones import phone_posteriors
 from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition, request_for, window_condition
 from emodiffusion.pipeline_settings import MODEL_STEM, PipelineSettings, read_settings, write_pipeline_folder
 from emodiffusion.schedulers import SAMPLERS
@@ -295,7 +294,7 @@ class EmoDiffusionPipeline:
         def samples(w: Window) -> np.ndarray:  # zeros past the end for this window only (no padded copy)
             piece = audio[at(w.start):at(w.stop)]
             return np.pad(piece, (0, at(w.stop) - at(w.start) - len(piece)))
-        phones = phone_posteriors(audio, frames, model_fps) if self.model.cfg.audio.phones else None  # whole clip, as trained
+        phones = self.model.audio_encoder.clip_phones(audio, frames)  # a phone front end's, whole clip, as trained
 
         def generate(temperature, average, progress) -> np.ndarray:  # every window, joined as they come
             gen = torch.Generator().manual_seed(int(seed))

@@ -178,7 +178,7 @@ def test_the_pipeline_decodes_the_clip_once_and_gives_each_window_its_frames(mon
     import json
     from pathlib import Path
 
-    from emodiffusion import pipeline as pipeline_module
+    from emodiffusion.models import audio_encoder as audio_encoder_module
     from emodiffusion.models.config import ModelConfig
     from emodiffusion.models.emodiffusion import EmoDiffusion
     from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings
@@ -195,7 +195,7 @@ def test_the_pipeline_decodes_the_clip_once_and_gives_each_window_its_frames(mon
         out = np.zeros((frames, len(ph.PHONES)), np.float32)
         out[:, 0] = np.arange(frames) / 100
         return out
-    monkeypatch.setattr(pipeline_module, "phone_posteriors", whole)
+    monkeypatch.setattr(audio_encoder_module, "phone_posteriors", whole)
     encode = pipe.model.audio_encoder.encode_frozen
 
     def spy(audio, lengths=None, num_frames=None, phones=None):
@@ -238,8 +238,8 @@ def test_mel_dropout_silences_whole_clips_mel_while_training_only():
 
 
 def test_the_baseline_predictor_decodes_the_clip_once(monkeypatch):
-    from emodiffusion import evaluate as evaluate_module
     from emodiffusion.evaluate import BaselinePredictor
+    from emodiffusion.models import audio_encoder as audio_encoder_module
     from emodiffusion.models.baselines.registry import build_baseline, config_from_json
 
     cfg = config_from_json("faceformer", {"audio": {"phones": True, "out_dim": 16, "n_mels": 20,
@@ -247,11 +247,11 @@ def test_the_baseline_predictor_decodes_the_clip_once(monkeypatch):
     model = build_baseline("faceformer", cfg)
     decoded = []
 
-    def whole(audio, frames, fps=25.0):
-        decoded.append(frames)
+    def whole(audio, frames, fps):
+        decoded.append((frames, fps))
         return np.tile(np.eye(len(ph.PHONES), dtype=np.float32)[0], (frames, 1))
-    monkeypatch.setattr(evaluate_module, "phone_posteriors", whole)
+    monkeypatch.setattr(audio_encoder_module, "phone_posteriors", whole)
     monkeypatch.setattr("emodiffusion.models.audio_encoder.batch_posteriors",
                         lambda *a, **k: (_ for _ in ()).throw(AssertionError("decoded per window")))
     y = BaselinePredictor(model, window=20).predict(_voice(2.0, 0), 50)
-    assert y.shape == (50, 51) and decoded == [50]
+    assert y.shape == (50, 51) and decoded == [(50, 25.0)]  # the whole clip, at the model's rate

@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.audio.phones import PHONES, RECOGNISER, batch_posteriors
+from emodiffusion.audio.phones import PHONES, RECOGNISER, batch_posteriors, phone_posteriors
 from emodiffusion.models.config import AudioEncoderConfig
 from emodiffusion.models.layers import SinusoidalPositionalEncoding, SkipTransformerEncoder, lengths_to_mask, normalize_window
 from emodiffusion.timing import samples_per_frame
@@ -209,6 +209,11 @@ class AudioEncoder(nn.Module):
                 phones: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         features, mask = self.encode_frozen(audio, lengths, num_frames, phones)
         return self.project(features, mask), mask
+
+    def clip_phones(self, audio: np.ndarray, frames: int) -> np.ndarray | None:
+        """With ``phones``, a whole clip's posteriors [frames, 40], decoded once as training saw them
+        (callers cut each window's frames and pass them as ``phones``); None otherwise."""
+        return phone_posteriors(audio, frames, self.fps) if self.cfg.phones else None
 
     @property
     def feature_key(self) -> str:

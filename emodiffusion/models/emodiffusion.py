@@ -322,11 +322,8 @@ def upgrade_saved_config(config: dict) -> dict:
     if isinstance(den, dict) and "audio_attention" not in den:  # before issue 14: every token saw every token
         config = {**config, "denoiser": {**den, "audio_attention": "joint"}}
     audio = config.get("audio")
-    if isinstance(audio, dict) and "mel_norm" not in audio:
-        config = {**config, "audio": {**audio, "mel_norm": "fixed"}}
-    audio = config.get("audio")
-    if isinstance(audio, dict) and "phones" not in audio:
-        config = {**config, "audio": {**audio, "phones": False, "mel_dropout": 0.0}}
+    if isinstance(audio, dict):  # keys it lacks take their old behaviour; those it has are kept
+        config = {**config, "audio": {"mel_norm": "fixed", "phones": False, "mel_dropout": 0.0, **audio}}
     return config
 
 
