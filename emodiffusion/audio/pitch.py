@@ -19,6 +19,7 @@ project is MIT (docs/model.md, "The pitch tracker").
 from __future__ import annotations
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.fft import irfft, next_fast_len, rfft
 
 from emodiffusion.audio.loading import resample
@@ -106,13 +107,16 @@ def _autocorrelation(x: np.ndarray, starts: np.ndarray, n: int, floor: float, qu
     period, half = int(round(RATE / floor)), int(round(0.5 * RATE / floor))
     dc_span = np.arange(max(0, n // 2 - period), min(n, n // 2 + period))
     peak_span = np.arange(max(0, n // 2 - half), min(n, n // 2 + half))
-    at = (starts + pad_lo)[:, None]
-    dc = xp[at + dc_span[None, :]].mean(axis=1, keepdims=True)
-    local_peak = np.abs((xp[at + peak_span[None, :]] - dc) * w[peak_span]).max(axis=1).astype(np.float64)
+    # each frame's samples as rows of a strided view: one copy per gather, no index arrays of
+    # [frames, n] (a quarter of the time, same values)
+    at = starts + pad_lo
+    dc = sliding_window_view(xp, len(dc_span))[at + dc_span[0]].mean(axis=1, keepdims=True)
+    peak_rows = sliding_window_view(xp, len(peak_span))[at + peak_span[0]]
+    local_peak = np.abs((peak_rows - dc) * w[peak_span]).max(axis=1).astype(np.float64)
     r = np.zeros((len(starts), max_lag + 1))
     loud = np.flatnonzero(local_peak >= quiet)
     if len(loud):
-        frames = (xp[at[loud] + np.arange(n)[None, :]] - dc[loud]) * w
+        frames = (sliding_window_view(xp, n)[at[loud]] - dc[loud]) * w
         # float32: half the time of float64; r is compared at the 1e-3 level, not 1e-7
         spec = rfft(frames, nfft, axis=1)
         acf = irfft(spec.real ** 2 + spec.imag ** 2, nfft, axis=1)[:, :max_lag + 1]
