@@ -29,3 +29,14 @@ def test_results_from_before_the_rule_are_rendered_against_the_median():
     text = st.render(result())
     assert "| default | 0.100 | 0.0250 (1/40) |" in text
     assert "ratios to the reference's median" in text and "fastest run" not in text
+
+
+def test_only_the_start_load_marks_a_busy_machine_and_the_spread_is_shown():
+    # the end's load counts the benchmark's own threads: a quiet start is a quiet machine
+    quiet = st.render(result(load_average_end=[1.9], threads=2))
+    assert "busy machine" not in quiet and "(this run's own 2 thread(s) included)" in quiet
+    assert "busy machine" in st.render(result(load_average_start=[1.5]))
+    spread = result(reference_seconds=2.0, reference_back_to_back=[2.0, 2.5])
+    spread["rows"]["default"]["seconds_all"] = [0.09, 0.1, 0.12]
+    spread["rows"][REF]["seconds_all"] = [4.0, 4.5]
+    assert "the default row took 0.090 to 0.120 s over the rounds, the reference 2.000 to 4.500 s" in st.render(spread)
