@@ -255,3 +255,31 @@ def test_the_baseline_predictor_decodes_the_clip_once(monkeypatch):
                         lambda *a, **k: (_ for _ in ()).throw(AssertionError("decoded per window")))
     y = BaselinePredictor(model, window=20).predict(_voice(2.0, 0), 50)
     assert y.shape == (50, 51) and decoded == [(50, 25.0)]  # the whole clip, at the model's rate
+
+
+def test_a_model_averaging_repeats_decodes_each_clip_once(monkeypatch):
+    import json
+    from pathlib import Path
+
+    from emodiffusion.models import audio_encoder as audio_encoder_module
+    from emodiffusion.models.config import ModelConfig
+    from emodiffusion.models.emodiffusion import EmoDiffusion
+
+    cfg = json.loads((Path(__file__).resolve().parents[1] / "configs" / "tiny-test.json").read_text())["model"]
+    cfg["audio"]["phones"] = True
+    torch.manual_seed(0)
+    model = EmoDiffusion(ModelConfig.from_json(cfg).validate()).eval()
+    decoded = []
+
+    def per_clip(audio, lengths, frames, T, fps):  # a track that differs per clip
+        decoded.append(audio.shape[0])
+        out = torch.zeros(audio.shape[0], T, len(ph.PHONES))
+        out[..., AA] = audio[:, :1].abs() * 10
+        return out
+    monkeypatch.setattr(audio_encoder_module, "batch_posteriors", per_clip)
+    audio = torch.from_numpy(np.stack([_voice(0.8, 0), _voice(0.8, 1)]))
+    y, _ = model.generate(audio, average=3, steps=2, generator=torch.Generator().manual_seed(0))
+    assert decoded == [2]  # both clips once, not six repeats
+    given = per_clip(audio, None, None, y.shape[1], 25.0)
+    again, _ = model.generate(audio, average=3, steps=2, generator=torch.Generator().manual_seed(0), phones=given)
+    assert torch.equal(y, again)

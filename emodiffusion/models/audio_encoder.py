@@ -254,6 +254,12 @@ class MelAudioEncoder(AudioEncoder):
         self.pos = SinusoidalPositionalEncoding(d)
         self.transformer = SkipTransformerEncoder(d, cfg.transformer) if cfg.transformer.layers > 0 else None
 
+    def batch_phones(self, audio: torch.Tensor, lengths: torch.Tensor | None = None,
+                     num_frames: int | None = None) -> torch.Tensor:
+        """Phone posteriors [B, T, 40] of each clip's valid samples alone, as the training cache decoded them."""
+        lengths, frames, T, _ = self._frame_layout(audio, lengths, num_frames)
+        return batch_posteriors(audio, lengths, frames, T, self.fps)
+
     @property
     def feature_key(self) -> str:
         c = self.cfg
@@ -273,8 +279,7 @@ class MelAudioEncoder(AudioEncoder):
         feats = normalize_window(stack_subframes(logmel, sub, T) * mask.unsqueeze(-1).to(logmel.dtype), mask, sub,
                                  self.cfg.mel_norm)
         if self.cfg.phones:
-            if phones is None:  # each clip's valid samples alone, as the training cache decoded them
-                phones = batch_posteriors(audio, lengths, frames, T, self.fps)
+            phones = self.batch_phones(audio, lengths, num_frames) if phones is None else phones
             if tuple(phones.shape) != (audio.shape[0], T, len(PHONES)):
                 raise ValueError(f"phones must be [batch, {T}, {len(PHONES)}], got {list(phones.shape)}")
             feats = torch.cat([feats, phones.to(feats) * mask.unsqueeze(-1).to(feats.dtype)], dim=-1)

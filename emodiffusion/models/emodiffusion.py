@@ -266,12 +266,14 @@ class EmoDiffusion(nn.Module):
         estimate of the expected motion given the audio (what FBE rewards, docs/metrics.md), at
         ``average`` times the cost. ``sampler``: "ddim" or "dpmpp" (DPM-Solver++(2M)),
         emodiffusion.schedulers.SAMPLERS. ``phones`` [B, T, 40]: with ``audio.phones``, the phone
-        posteriors of each piece (cut from its whole clip's); None decodes each piece alone.
+        posteriors of each piece (cut from its whole clip's); None decodes each piece alone (once, whatever ``average``).
         """
         if average < 1:
             raise ValueError(f"average must be >= 1, got {average}")
         if average > 1:
             B = audio.shape[0]
+            if phones is None and self.cfg.audio.phones:  # decoded once, not once per repeat
+                phones = self.audio_encoder.batch_phones(audio, lengths, num_frames)
             rep = lambda v: None if v is None else v.repeat_interleave(average, dim=0)
             y, mask = self.generate(rep(audio), rep(lengths), num_frames=num_frames, emotion=rep(emotion),
                                     intensity=rep(intensity), steps=steps, eta=eta, guidance_scale=guidance_scale,
