@@ -42,7 +42,7 @@ def build_rows(args) -> list[tuple[str, str, object]]:
     from emodiffusion.pipeline import EmoDiffusionPipeline
 
     rows = [("loudness", "RMS loudness envelope (no model)", LoudnessEnvelope())]
-    for temp, key in ((1.0, "shipped-t1"), (0.0, "shipped-t0")):
+    for temp, key in ((1.0, f"{args.key}-t1"), (0.0, f"{args.key}-t0")):
         pipe = EmoDiffusionPipeline.from_pretrained(args.checkpoint)
         pipe.settings.temperature = temp
         rows.append((key, f"{args.label}, temperature {temp:g}" + (" (seed 0)" if temp else ""), pipe))
@@ -110,6 +110,8 @@ def main(argv=None) -> int:
     p.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data" / "real" / "speech")
     p.add_argument("--checkpoint", type=Path, default=ROOT / "emodiffusion" / "weights" / "default")
     p.add_argument("--label", default="shipped checkpoint", help="what --checkpoint is, in its rows' labels")
+    p.add_argument("--key", default="shipped", help="--checkpoint's row keys, KEY-t1 and KEY-t0 (another "
+                   "pipeline's rows beside the shipped ones: e.g. --key phones with --add-from)")
     p.add_argument("--baselines", type=Path, default=None, help="folder of NAME/model baseline checkpoints")
     p.add_argument("--baseline-budget", default="", help="how the baselines were trained (printed in the table)")
     p.add_argument("--corpus", type=Path, default=None, help="corpus for the mean-face row")
@@ -161,7 +163,10 @@ def main(argv=None) -> int:
             "wall_seconds": time.time() - t0}
     new = {k: {"label": lab, "run": meta, **results[k]} for k, lab, _ in rows}
     all_rows = {**earlier, **new}
-    order = ["loudness", "shipped-t1", "shipped-t0", *BASELINE_LABELS, "mean-face"]
+    # the loudness envelope, the default pipeline, any other pipeline's rows, then the baselines
+    others = sorted((k for k in all_rows if k.endswith(("-t1", "-t0")) and not k.startswith("shipped-")),
+                    key=lambda k: (k[:-3], k.endswith("-t0")))  # each pipeline's t1 row, then its t0
+    order = ["loudness", "shipped-t1", "shipped-t0", *others, *BASELINE_LABELS, "mean-face"]
     all_rows = {k: all_rows[k] for k in sorted(all_rows, key=lambda k: order.index(k) if k in order else len(order))}
     fileio.write_json(args.json, {"meta": meta, "rows": all_rows}, overwrite=True)
     table = format_markdown([(r["label"], r) for r in all_rows.values()])

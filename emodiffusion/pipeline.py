@@ -39,11 +39,10 @@ from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.models.audio_encoder import speech_envelope
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition, request_for, window_condition
-from emodiffusion.pipeline_settings import MODEL_STEM, PipelineSettings, read_settings, write_pipeline_folder
+from emodiffusion.pipeline_settings import (DEFAULT_CHECKPOINT, MODEL_STEM, PipelineSettings, pipeline_folder,  # noqa: F401
+                                            read_settings, write_pipeline_folder)
 from emodiffusion.schedulers import SAMPLERS
 
-#: The checkpoint shipped inside the package (trained on the synthetic corpus; see README).
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "default"
 DEFAULT_MAX_DURATION = 600.0  # seconds; longer audio needs an explicit --max-duration
 PROGRESS_MIN_SECONDS = 60.0   # a progress bar for files longer than this (on a terminal)
 
@@ -209,9 +208,7 @@ class EmoDiffusionPipeline:
     def from_pretrained(cls, folder: str | Path, *, device: str | torch.device = "cpu") -> "EmoDiffusionPipeline":
         from emodiffusion.models.emodiffusion import load_emodiffusion
 
-        folder = Path(folder)
-        if not folder.is_dir():
-            raise FileNotFoundError(f"{folder}: no such pipeline folder")
+        folder = pipeline_folder(folder)  # a path, or a shipped pipeline's name
         from emodiffusion.models.emotion_reader import load_for_pipeline
 
         settings = read_settings(folder)

@@ -18,6 +18,26 @@ from emodiffusion.timing import WINDOW_FRAMES, default_overlap
 
 PIPELINE_JSON = "pipeline.json"
 MODEL_STEM = "emodiffusion"
+#: The pipeline folders shipped inside the package, by name (README, "Which model").
+SHIPPED_PIPELINES = Path(__file__).resolve().parent / "weights"
+#: The one `animate` and the service load unless told (trained on the synthetic corpus; see README).
+DEFAULT_CHECKPOINT = SHIPPED_PIPELINES / "default"
+
+
+def shipped_pipeline_names() -> list[str]:
+    return sorted(d.name for d in SHIPPED_PIPELINES.iterdir() if (d / PIPELINE_JSON).is_file())
+
+
+def pipeline_folder(folder: str | Path) -> Path:
+    """A pipeline folder given as a path, or as the name of a shipped one ("default", "phones"):
+    a folder at the path wins over a shipped one of the same name."""
+    path = Path(folder)
+    if path.is_dir():
+        return path
+    if len(path.parts) == 1 and path.name in shipped_pipeline_names():
+        return SHIPPED_PIPELINES / path.name
+    raise FileNotFoundError(f"{folder}: no such pipeline folder, nor the name of a shipped pipeline "
+                            f"({', '.join(shipped_pipeline_names())})")
 
 
 @dataclass

@@ -43,3 +43,20 @@ def test_animate_on_real_speech_prints_no_clamping_note(jfk, tmp_path):
     r = CliRunner().invoke(app, ["animate", str(jfk), "-o", str(tmp_path / "j.json"), "--steps", "20"])
     assert r.exit_code == 0, r.output
     assert "clamped" not in r.output and "note" not in r.output, r.output
+
+
+def test_the_phones_pipeline_animates_by_name(pipe, jfk, tmp_path):
+    pytest.importorskip("pocketsphinx", reason="the phones pipeline needs pocketsphinx (pip install 'emodiffusion[lipsync]')")
+    from emodiffusion.cli import app
+    from emodiffusion.pipeline import EmoDiffusionPipeline
+
+    out = tmp_path / "j.npz"
+    r = CliRunner().invoke(app, ["animate", str(jfk), "-o", str(out), "--checkpoint", "phones", "--temperature", "0"])
+    assert r.exit_code == 0, r.output
+    with np.load(out) as f:
+        values = f["values"]
+    phones = EmoDiffusionPipeline.from_pretrained("phones")
+    assert phones.model.cfg.audio.phones
+    np.testing.assert_array_equal(values, phones(jfk, seed=0, temperature=0.0, sampled_blinks=True).values)  # as animate
+    jaw = MODEL_51.index("jawOpen")
+    assert np.abs(values[:, jaw] - pipe(jfk, seed=0, temperature=0.0).values[:, jaw]).max() > 0.05  # another model

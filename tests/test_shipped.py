@@ -18,3 +18,36 @@ def test_shipped_config_describes_the_shipped_checkpoint():
     settings = json.loads((Path(DEFAULT_CHECKPOINT) / "pipeline.json").read_text())
     assert settings["window_frames"] == run.data.max_frames
     assert run.train.denoiser.lambda_audio_motion > 0 and run.model.diffusion.prediction == "sample"
+
+
+def test_the_phones_pipeline_is_the_shipped_recipe_with_the_phone_front_end():
+    # emodiffusion/weights/phones: the shipped checkpoint's denoiser stage retrained with
+    # model.audio.phones (docs/model.md, "A phone recogniser beside the log-mel")
+    from emodiffusion.pipeline_settings import SHIPPED_PIPELINES
+
+    run = load_run_config(REPO / "configs" / "shipped.json", ["model.audio.phones=true"])
+    folder = SHIPPED_PIPELINES / "phones"
+    saved = json.loads((folder / "emodiffusion.json").read_text())["config"]
+    assert upgrade_saved_config(saved) == run.model.to_json()
+    settings = json.loads((folder / "pipeline.json").read_text())
+    default = json.loads((Path(DEFAULT_CHECKPOINT) / "pipeline.json").read_text())
+    assert {k: v for k, v in settings.items() if k != "trained_on"} == {k: v for k, v in default.items() if k != "trained_on"}
+    assert "model.audio.phones=true" in settings["trained_on"]["command"]
+    assert (folder / "emotion_reader.safetensors").read_bytes() == (Path(DEFAULT_CHECKPOINT) / "emotion_reader.safetensors").read_bytes()
+
+
+def test_a_shipped_pipeline_is_found_by_name_and_a_path_wins(tmp_path, monkeypatch):
+    import pytest
+
+    from emodiffusion.pipeline_settings import SHIPPED_PIPELINES, pipeline_folder, shipped_pipeline_names
+
+    assert shipped_pipeline_names() == ["default", "phones"]
+    assert pipeline_folder("phones") == SHIPPED_PIPELINES / "phones"
+    assert pipeline_folder(DEFAULT_CHECKPOINT) == DEFAULT_CHECKPOINT
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "phones").mkdir()
+    assert pipeline_folder("phones") == Path("phones")  # a folder of that name here is taken as given
+    with pytest.raises(FileNotFoundError, match=r"nope: no such pipeline folder, nor the name of a shipped pipeline \(default, phones\)"):
+        pipeline_folder("nope")
+    with pytest.raises(FileNotFoundError, match="no such pipeline folder"):
+        pipeline_folder("some/phones")  # a path is never read as a name
