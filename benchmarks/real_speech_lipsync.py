@@ -3,9 +3,11 @@
     .venv/bin/python benchmarks/real_speech_lipsync.py [--data ../shared/data/real/speech]
         [--checkpoint emodiffusion/weights/default] [--baselines runs/lipsync-baselines/baselines]
         [--baseline-budget TEXT] [--corpus DIR] [--rows loudness shipped-t1 ...] [--threads 1]
+        [--key shipped] [--add-from benchmarks/results/real_speech_lipsync.json]
 
-Rows: the RMS loudness envelope (no model), the shipped checkpoint at temperature 1 (seed 0) and
-temperature 0, every baseline model found under ``--baselines`` (trained with
+Rows: the RMS loudness envelope (no model), ``--checkpoint`` at temperature 1 (seed 0) and
+temperature 0 (keys KEY-t1 and KEY-t0; another pipeline's rows go beside the shipped ones with
+``--key NAME --add-from`` the earlier JSON), every baseline model found under ``--baselines`` (trained with
 ``python -m emodiffusion.train.baselines``) and, with ``--corpus``, the mean face of that
 corpus's train split. Each row is scored on clean audio, white noise at 20 and 10 dB SNR and a
 synthetic room reverberation (emodiffusion.lipsync; definitions in docs/metrics.md). Phone

@@ -163,8 +163,9 @@ def render(result: dict) -> str:
     fastest = "reference_seconds" in result  # results written before the fastest-run rule hold a median
     ref = result["reference_seconds"] if fastest else rows[result["reference"]]["seconds_median"]
     ls, le = result["load_average_start"], result["load_average_end"]
-    # the end's load counts this run's own threads, so only the start says whether others were busy
-    busy = ls[0] > 0.5 * result.get("cores", 2)
+    # the end's load counts this run's own threads: take them off before judging what others did
+    half = 0.5 * result.get("cores", 2)
+    busy = ls[0] > half or le[0] - result.get("threads", 0) > half
     lines = [SECTION, "",
              f"Made by `python benchmarks/speed_table.py --runs {result['rounds']}"
              + "".join(f" --also {shlex.quote(x)}" for x in result.get("also", []))
@@ -176,7 +177,7 @@ def render(result: dict) -> str:
                 f"({ref:.3f} s; its median in the rounds {rows[result['reference']]['seconds_median']:.3f} s). "
                 if fastest else "ratios to the reference's median. ")
              + f"{result['machine']}; load average {ls[0]:.2f} at the start, "
-             f"{le[0]:.2f} at the end (this run's own {result.get('threads', '?')} thread(s) included)" + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
+             f"{le[0]:.2f} at the end" + (f" (this run's own {result['threads']} thread(s) included)" if "threads" in result else "") + (" (a busy machine: seconds are inflated, the ratios less so)" if busy else "")
              + ". Random weights except the shipped checkpoint's rows.", "",
              "| | seconds | x wav2vec2 forward |", "|---|---|---|"]
     lines += [f"| {k} | {r['seconds_median']:.3f} | {r['seconds_median'] / ref:.4f} (1/{ref / r['seconds_median']:.0f}) |"
@@ -186,7 +187,7 @@ def render(result: dict) -> str:
         lines += ["", result["note"]]
     first = rows[next(iter(rows))].get("seconds_all")
     reference_all = rows[result["reference"]].get("seconds_all", []) + result.get("reference_back_to_back", [])
-    lines += [] if not first else ["", f"The spread, run to run: the default row took {min(first):.3f} to {max(first):.3f} s over the rounds, "
+    lines += [] if not (first and reference_all) else ["", f"The spread, run to run: the default row took {min(first):.3f} to {max(first):.3f} s over the rounds, "
               f"the reference {min(reference_all):.3f} to {max(reference_all):.3f} s."]
     lines += ["", "Targets (issue 14): " + "; ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
               + ".", ""]

@@ -40,7 +40,13 @@ def run(out: Path, checkpoint: Path, steps: int | None, force: bool) -> int:
     from emodiffusion.export.files import export_animation
     from emodiffusion.pipeline import EmoDiffusionPipeline
 
-    if not (checkpoint / "pipeline.json").exists():
+    from emodiffusion.pipeline_settings import PIPELINE_JSON, pipeline_folder
+
+    try:
+        checkpoint = pipeline_folder(checkpoint)  # a path, or a shipped pipeline's name
+    except FileNotFoundError:
+        pass  # said below
+    if not (checkpoint / PIPELINE_JSON).exists():
         print(f"no checkpoint in {checkpoint} (see the README for the command that trains one); "
               "showing the synthetic corpus instead", file=sys.stderr)
         return corpus_only(out / "corpus", force)

@@ -38,6 +38,7 @@ from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.models.audio_encoder import speech_envelope
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
+from emodiffusion.audio.phones import check_recogniser
 from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition, request_for, window_condition
 from emodiffusion.pipeline_settings import (DEFAULT_CHECKPOINT, MODEL_STEM, PipelineSettings, pipeline_folder,  # noqa: F401
                                             read_settings, write_pipeline_folder)
@@ -211,9 +212,10 @@ class EmoDiffusionPipeline:
         folder = pipeline_folder(folder)  # a path, or a shipped pipeline's name
         from emodiffusion.models.emotion_reader import load_for_pipeline
 
-        settings = read_settings(folder)
-        return cls(load_emodiffusion(folder / MODEL_STEM, device=device), settings, device,
-                   reader=load_for_pipeline(folder))
+        model = load_emodiffusion(folder / MODEL_STEM, device=device)
+        if model.cfg.audio.phones:
+            check_recogniser(str(folder))
+        return cls(model, read_settings(folder), device, reader=load_for_pipeline(folder))
 
     @classmethod
     def from_run(cls, run_dir: str | Path, *, window_frames: int | None = None, **settings) -> "EmoDiffusionPipeline":

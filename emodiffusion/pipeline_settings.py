@@ -25,17 +25,21 @@ DEFAULT_CHECKPOINT = SHIPPED_PIPELINES / "default"
 
 
 def shipped_pipeline_names() -> list[str]:
+    if not SHIPPED_PIPELINES.is_dir():
+        return []
     return sorted(d.name for d in SHIPPED_PIPELINES.iterdir() if (d / PIPELINE_JSON).is_file())
 
 
 def pipeline_folder(folder: str | Path) -> Path:
-    """A pipeline folder given as a path, or as the name of a shipped one ("default", "phones"):
-    a folder at the path wins over a shipped one of the same name."""
+    """A pipeline folder given as a path, or as the bare name of a shipped one ("default", "phones"):
+    a pipeline folder at the path wins over a shipped one of the same name."""
     path = Path(folder)
-    if path.is_dir():
+    if (path / PIPELINE_JSON).is_file() or (path / f"{MODEL_STEM}.json").is_file():
         return path
     if len(path.parts) == 1 and path.name in shipped_pipeline_names():
         return SHIPPED_PIPELINES / path.name
+    if path.is_dir():
+        return path  # not a pipeline folder: loading it says what is missing
     raise FileNotFoundError(f"{folder}: no such pipeline folder, nor the name of a shipped pipeline "
                             f"({', '.join(shipped_pipeline_names())})")
 

@@ -36,6 +36,7 @@ def test_only_the_start_load_marks_a_busy_machine_and_the_spread_is_shown():
     quiet = st.render(result(load_average_end=[1.9], threads=2))
     assert "busy machine" not in quiet and "(this run's own 2 thread(s) included)" in quiet
     assert "busy machine" in st.render(result(load_average_start=[1.5]))
+    assert "busy machine" in st.render(result(load_average_end=[3.5], threads=2))  # others came during the run
     spread = result(reference_seconds=2.0, reference_back_to_back=[2.0, 2.5])
     spread["rows"]["default"]["seconds_all"] = [0.09, 0.1, 0.12]
     spread["rows"][REF]["seconds_all"] = [4.0, 4.5]

@@ -18,6 +18,7 @@ import datetime
 from dataclasses import fields
 from pathlib import Path
 
+from emodiffusion import fileio
 from emodiffusion.pipeline import EmoDiffusionPipeline
 from emodiffusion.pipeline_settings import PIPELINE_JSON, PipelineSettings, read_settings
 
@@ -52,6 +53,10 @@ def main(argv=None) -> int:
 
         pipe.reader = EmotionReader.load(a.reader_from / FILE_STEM)
     out = pipe.save_pretrained(a.out_dir, overwrite=a.force)
+    if a.reader_from is not None:  # the reader's own sidecar, with its training command and accuracies
+        for suffix in (".safetensors", ".json"):
+            name = FILE_STEM + suffix
+            fileio.write_bytes(out / name, (a.reader_from / name).read_bytes(), overwrite=True)
     size = sum(f.stat().st_size for f in out.iterdir())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")
     return 0

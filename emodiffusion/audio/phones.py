@@ -15,6 +15,7 @@ augmented crop.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import numpy as np
@@ -57,8 +58,16 @@ def _decoder():
         except ImportError:
             lm = None  # pocketsphinx_decoder says what to install
         # cmn "batch": the cepstral mean of this utterance alone, not a running one
-        _DECODER = pocketsphinx_decoder("model.audio.phones", allphone=lm, lm=None, bestpath=False, cmn="batch")
+        _DECODER = pocketsphinx_decoder("model.audio.phones", ValueError, allphone=lm, lm=None, bestpath=False, cmn="batch")
     return _DECODER
+
+
+def check_recogniser(what: str) -> None:
+    """ValueError naming ``what`` when pocketsphinx is not installed: a model that needs it is
+    refused when it loads, not at its first audio."""
+    if importlib.util.find_spec("pocketsphinx") is None:
+        raise ValueError(f"{what} needs pocketsphinx (model.audio.phones): pip install 'emodiffusion[lipsync]' "
+                         "(or pip install 'pocketsphinx>=5')")
 
 
 def phone_label(name: str) -> int:

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from emodiffusion.cli.common import Force, FormatOpt, Output, OutFps, format_name
+from emodiffusion.cli.common import Force, FormatOpt, Output, OutFps, checkpoint_help, format_name
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
@@ -68,7 +68,7 @@ def animate_command(
     output: Output = ...,
     fmt: FormatOpt = None,
     fps: OutFps = None,
-    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder, or a shipped one by name: default, phones (better lip sync on real voices, 5x slower; README)"),
+    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help=checkpoint_help()),
     steps: Optional[int] = typer.Option(None, "--steps", help="sampling steps (default from the checkpoint)"),
     sampler: Optional[str] = typer.Option(None, "--sampler", help="ddim or dpmpp (DPM-Solver++ 2M; default from "
                                           "the checkpoint)"),

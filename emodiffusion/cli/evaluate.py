@@ -8,12 +8,12 @@ from typing import Optional
 
 import typer
 
-from emodiffusion.cli.common import Force
+from emodiffusion.cli.common import Force, checkpoint_help
 
 
 def evaluate_command(
     corpus: Optional[Path] = typer.Option(None, "--corpus", help="corpus folder (needed unless --real-speech)"),
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="pipeline folder, or a shipped one by name: default, phones (better lip sync on real voices, 5x slower; README)"),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help=checkpoint_help()),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="evaluate a baseline instead: mean-face, or the stem of a "
                                            "saved baseline model (RUN/baselines/NAME/model, from python -m emodiffusion.train.baselines)"),
     window: int = typer.Option(100, "--window", help="with a saved baseline: the frames per window it was trained on"),

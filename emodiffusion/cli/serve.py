@@ -6,13 +6,14 @@ from pathlib import Path
 
 import typer
 
+from emodiffusion.cli.common import checkpoint_help
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
 
 def serve_command(
     host: str = typer.Option("127.0.0.1", "--host", help="address to bind (loopback unless told; 0.0.0.0 for every interface)"),
     port: int = typer.Option(8000, "--port", help="TCP port"),
-    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder, or a shipped one by name: default, phones (better lip sync on real voices, 5x slower; README)"),
+    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help=checkpoint_help('; a phones model cannot stream (/v1/stream refuses it)')),
     workers: int = typer.Option(1, "--workers", help="requests computed at once (one torch thread each)"),
     queue: int = typer.Option(8, "--queue", help="requests admitted at once (running + waiting); more get 503"),
     max_upload_mb: float = typer.Option(10.0, "--max-upload-mb", help="larger uploads get 413"),

@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 
+from emodiffusion.cli.common import checkpoint_help
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
 
 
@@ -17,7 +18,7 @@ def stream_command(
     livelink: Optional[str] = typer.Option(None, "--livelink", help="HOST[:PORT] of Unreal's Live Link Face source (port 11111)"),
     vmc: Optional[str] = typer.Option(None, "--vmc", help="HOST[:PORT] of a VMC receiver (port 39539)"),
     rate: int = typer.Option(16000, "--rate", help="sample rate of the PCM on stdin"),
-    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help="pipeline folder, or a shipped one by name (default; phones cannot stream)"),
+    checkpoint: Path = typer.Option(DEFAULT_CHECKPOINT, "--checkpoint", help=checkpoint_help("; a phones model cannot stream")),
     steps: Optional[int] = typer.Option(None, "--steps", help="DDIM steps per window (default 2: real time on a busy 2-core machine)"),
     seed: int = typer.Option(0, "--seed", help="sampling seed"),
     emotion: Optional[str] = typer.Option(None, "--emotion", help="force an emotion"),
