@@ -55,7 +55,7 @@ def test_a_shipped_pipeline_is_found_by_name_and_a_path_wins(tmp_path, monkeypat
     with pytest.raises(FileNotFoundError, match=r"nope: no such pipeline folder, nor the name of a shipped pipeline \(default, phones\)"):
         pipeline_folder("nope")
     with pytest.raises(FileNotFoundError, match="no such pipeline folder"):
-        pipeline_folder("some/phones")  # a path is never read as a name
+        pipeline_folder("some/phones")  # a path of several parts is never read as a name
 
 
 def test_a_phones_pipeline_without_pocketsphinx_is_refused_when_it_loads(monkeypatch):

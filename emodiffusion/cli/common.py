@@ -14,8 +14,7 @@ from typing import Annotated, Optional
 
 import typer
 
-# ------------------------------------------------------------------ the format vocabulary
-#: Short names -> the long names of ``export.files.FORMATS``; both are accepted everywhere.
+
 def checkpoint_help(extra: str = "") -> str:
     """--checkpoint's help: a folder, or a shipped pipeline's name (README, "Which model")."""
     from emodiffusion.pipeline_settings import shipped_pipeline_names
@@ -23,6 +22,8 @@ def checkpoint_help(extra: str = "") -> str:
     return f"pipeline folder, or a shipped one by name: {', '.join(shipped_pipeline_names())} (README, 'Which model'){extra}"
 
 
+# ------------------------------------------------------------------ the format vocabulary
+#: Short names -> the long names of ``export.files.FORMATS``; both are accepted everywhere.
 FORMAT_ALIASES = {"csv": "livelinkface-csv", "json": "arkit-json", "a2f": "audio2face-json",
                   "npy": "npy", "npz": "npz", "glb": "glb"}
 FORMAT_CHOICES = ", ".join(f"{short}|{long}" if short != long else short for short, long in FORMAT_ALIASES.items())
