@@ -132,7 +132,6 @@ def main(argv=None) -> int:
                        "1 torch thread", "load_average_1min": {"before": load_before[0], "after": load_after[0]},
             "real_clips": len(real), "unseen_clips": len(unseen), "unseen_left_out": left_out,
             "wall_seconds": time.time() - t0}
-    fileio.write_json(args.out.with_suffix(".json"), {"meta": meta, "rows": rows}, overwrite=True)
     fmt = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
     lines = ["# Audio front ends: the mouth on voices the training never had", "",
              f"Made by `{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before[0]:.1f} "
@@ -152,7 +151,7 @@ def main(argv=None) -> int:
             mean = lambda key, cond=None: np.mean([lag0(r[key][cond] if cond else r[key]) for r in rs], axis=0)  # noqa: E731
             lines.append(f"| {norm} | mean | {fmt(mean('real', 'clean'))} | {fmt(mean('real', 'snr10'))} | "
                          f"{fmt(mean('unseen'))} | {np.mean([r['capture_jaw']['lag0'] for r in rs]):.3f} |")
-    fileio.write_text(args.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    fileio.write_result_files(args.out, {"meta": meta, "rows": rows}, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

@@ -58,16 +58,14 @@ def main(argv=None) -> int:
     kept, dropped = med["mask kept (before)"], med["mask dropped (shipped)"]
     diff = float(np.abs(out["mask kept (before)"] - out["mask dropped (shipped)"]).max())
     meta = speed_meta(a.threads, load_before, seconds_of_audio=a.seconds, rounds=a.rounds)
-    fileio.write_json(a.out.with_suffix(".json"), {"meta": meta, "seconds": times, "median": med,
-                                                   "ratio_dropped_to_kept": dropped / kept, "max_abs_change": diff},
-                      overwrite=True)
     text = (f"# The all-valid padding mask dropped in eval mode\n\n`python benchmarks/padding_mask_speed.py "
             f"--seconds {a.seconds:g} --rounds {a.rounds} --threads {a.threads}` on {meta['date']} ({meta['machine']}, "
             f"{a.threads} thread(s); load average {load_before:.2f} before, {meta['load_average_1min']['after']:.2f} "
             f"after). The face of {a.seconds:g} s of speech (emotion not read), median of {a.rounds} interleaved rounds.\n\n"
             f"| | seconds |\n|---|---|\n| mask kept (before) | {kept:.4f} |\n| mask dropped (shipped) | {dropped:.4f} |\n\n"
             f"Ratio {dropped / kept:.3f}; largest change in any blendshape value {diff:.1e}.\n")
-    fileio.write_text(a.out.with_suffix(".md"), text, overwrite=True)
+    fileio.write_result_files(a.out, {"meta": meta, "seconds": times, "median": med,
+                                      "ratio_dropped_to_kept": dropped / kept, "max_abs_change": diff}, text)
     print(text)
     return 0
 

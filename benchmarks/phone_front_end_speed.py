@@ -52,8 +52,6 @@ def main(argv=None) -> int:
     times, med = interleaved_times(runs, a.rounds)
     ratio = med["phones pipeline"] / med["shipped pipeline"]
     meta = speed_meta(a.threads, load_before, seconds_of_audio=a.seconds, rounds=a.rounds, phones_pipeline=str(a.phones))
-    fileio.write_json(a.out.with_suffix(".json"), {"meta": meta, "seconds": times, "median": med,
-                                                   "ratio_phones_to_shipped": ratio}, overwrite=True)
     rows = "".join(f"| {k} | {v:.3f} |\n" for k, v in med.items())
     text = (f"# What the phone front end costs at inference\n\n`python benchmarks/phone_front_end_speed.py --phones "
             f"{a.phones} --seconds {a.seconds:g} --rounds {a.rounds} --threads {a.threads}` on {meta['date']} "
@@ -61,7 +59,7 @@ def main(argv=None) -> int:
             f"{meta['load_average_1min']['after']:.2f} after). {a.seconds:g} s of speech, the face only (emotion not "
             f"read), median of {a.rounds} interleaved rounds.\n\n| | seconds |\n|---|---|\n{rows}\n"
             f"The phones pipeline takes {ratio:.1f} times as long as the shipped one.\n")
-    fileio.write_text(a.out.with_suffix(".md"), text, overwrite=True)
+    fileio.write_result_files(a.out, {"meta": meta, "seconds": times, "median": med, "ratio_phones_to_shipped": ratio}, text)
     print(text)
     return 0
 

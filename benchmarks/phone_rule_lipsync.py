@@ -76,8 +76,6 @@ def main(argv=None) -> int:
     meta = {"command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
             "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]}}
-    fileio.write_json(a.out.with_suffix(".json"), {"meta": meta, "rows": {k: {"clips": n, "result": r}
-                                                                          for k, (n, r) in rows.items()}}, overwrite=True)
     lines = ["# The phone recogniser alone, through a fixed rule", "",
              f"Made by `{command}` on {meta['date']} ({meta['machine']}; load average {load_before:.1f} before, "
              f"{meta['load_average_1min']['after']:.1f} after). Lag-0 AUC open vs closure+silence / open vs bilabial / "
@@ -85,7 +83,8 @@ def main(argv=None) -> int:
     for k, (n, r) in rows.items():
         lines.append(f"| {k} | {n} | " + " / ".join(f"{r[c.name]['lag0']:.3f}" for c in L.CONTRASTS)
                      + " (" + ", ".join(f"{r[c.name]['best_lag']:+d}" for c in L.CONTRASTS) + ") |")
-    fileio.write_text(a.out.with_suffix(".md"), "\n".join(lines) + "\n", overwrite=True)
+    fileio.write_result_files(a.out, {"meta": meta, "rows": {k: {"clips": n, "result": r} for k, (n, r) in rows.items()}},
+                              "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 
