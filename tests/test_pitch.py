@@ -191,3 +191,15 @@ def test_frames_taken_in_chunks_give_the_whole_takes_track(monkeypatch):
         monkeypatch.setattr(pitch, "FRAME_CHUNK", 1000)
         assert len(chunked) == len(whole) and np.array_equal(chunked, whole)
         assert np.array_equal(pitch.track_f0(x, SR, times[::-1], floor=floor, ceiling=600.0), whole[::-1])
+
+
+def test_evenly_spaced_frames_are_a_view_with_the_gathers_values():
+    """_rows: frames a constant hop apart come as a strided view (no copy), others as a gather;
+    both hold exactly x[s:s + width] for each start."""
+    x = np.random.default_rng(3).standard_normal(5000).astype(np.float32)
+    for starts, is_view in ((np.arange(7, 4000, 160), True), (np.array([0, 5, 9, 300]), False),
+                            (np.arange(4000, 7, -160), False), (np.array([42]), False)):
+        rows = pitch._rows(x, 800, starts)
+        assert np.shares_memory(rows, x) == is_view
+        assert np.array_equal(rows, np.stack([x[s:s + 800] for s in starts]))
+

@@ -108,24 +108,40 @@ def _autocorrelation(x: np.ndarray, starts: np.ndarray, n: int, floor: float, qu
     dc_span = np.arange(max(0, n // 2 - period), min(n, n // 2 + period))
     peak_span = np.arange(max(0, n // 2 - half), min(n, n // 2 + half))
     # each frame's samples as rows of a strided view: one copy per gather, no index arrays of
-    # [frames, n] (a quarter of the time, same values)
+    # [frames, n] (a quarter of the time, same values); frames a constant hop apart (the prosody
+    # track's) are a strided slice of it, no copy at all
     at = starts + pad_lo
-    dc = sliding_window_view(xp, len(dc_span))[at + dc_span[0]].mean(axis=1, keepdims=True)
-    peak_rows = sliding_window_view(xp, len(peak_span))[at + peak_span[0]]
+    dc = _rows(xp, len(dc_span), at + dc_span[0]).mean(axis=1, keepdims=True)
+    peak_rows = _rows(xp, len(peak_span), at + peak_span[0])
     local_peak = np.abs((peak_rows - dc) * w[peak_span]).max(axis=1).astype(np.float64)
     r = np.zeros((len(starts), max_lag + 1))
     loud = np.flatnonzero(local_peak >= quiet)
     if len(loud):
-        frames = (sliding_window_view(xp, n)[at[loud]] - dc[loud]) * w
+        frames = sliding_window_view(xp, n)[at[loud]]   # a copy (fancy index): worked on in place
+        frames -= dc[loud]
+        frames *= w
         # float32: half the time of float64; r is compared at the 1e-3 level, not 1e-7
         spec = rfft(frames, nfft, axis=1)
-        acf = irfft(spec.real ** 2 + spec.imag ** 2, nfft, axis=1)[:, :max_lag + 1]
+        power = spec.real ** 2
+        power += spec.imag ** 2
+        acf = irfft(power, nfft, axis=1)[:, :max_lag + 1]
         spec_w = rfft(w, nfft)
         rw = irfft(spec_w.real ** 2 + spec_w.imag ** 2, nfft)[:max_lag + 1]
         energy = acf[:, :1]
         with np.errstate(divide="ignore", invalid="ignore"):
             r[loud] = np.where(energy > 0, acf / energy, 0.0) / (rw / rw[0])
     return r, local_peak
+
+
+def _rows(x: np.ndarray, width: int, starts: np.ndarray) -> np.ndarray:
+    """x[s:s + width] for each s of ``starts`` as rows [len(starts), width]: a strided view when the
+    starts are evenly spaced and increasing, else a copy."""
+    view = sliding_window_view(x, width)
+    if len(starts) > 1:
+        step = int(starts[1] - starts[0])
+        if step > 0 and bool(np.all(np.diff(starts) == step)):
+            return view[int(starts[0])::step][:len(starts)]
+    return view[starts]
 
 
 def _candidates(r: np.ndarray, floor: float, ceiling: float):
@@ -169,41 +185,45 @@ def _cheapest_path(freq: np.ndarray, strength: np.ndarray) -> np.ndarray:
     Where every voiced candidate is weaker than the unvoiced one by more than two voicing changes
     cost, unvoiced is on the best path whatever the neighbours (swapping it in gains more than the
     two changes it can add), so such frames (pauses) take one step, not S x S. The loop is plain
-    Python: with S = 5 states, lists beat numpy calls on 5 x 5 arrays."""
+    Python: with S = 5 states, lists beat numpy calls on 5 x 5 arrays. Ties go to the lowest state
+    (``list.index`` of the minimum)."""
     T, S = freq.shape
     voiced = freq > 0
     logf = np.log2(np.where(voiced, freq, 1.0))
-    # cost[t][i][j]: from state i at frame t to state j at frame t + 1
-    jump = OCTAVE_JUMP_COST * np.abs(logf[:-1, :, None] - logf[1:, None, :])
-    change = voiced[:-1, :, None] != voiced[1:, None, :]
-    both = voiced[:-1, :, None] & voiced[1:, None, :]
-    cost = (np.where(both, jump, 0.0) + np.where(change, VOICED_UNVOICED_COST, 0.0)).tolist()
+    # into[t][j][i]: the cost from state i at frame t to state j at frame t + 1
+    jump = OCTAVE_JUMP_COST * np.abs(logf[1:, :, None] - logf[:-1, None, :])
+    change = voiced[1:, :, None] != voiced[:-1, None, :]
+    both = voiced[1:, :, None] & voiced[:-1, None, :]
+    into = np.where(both, jump, 0.0) + np.where(change, VOICED_UNVOICED_COST, 0.0)
     local_arr = np.where(np.isfinite(strength), -strength, np.inf)
-    forced = (np.min(local_arr[:, 1:], axis=1) > local_arr[:, 0] + 2 * VOICED_UNVOICED_COST).tolist()
-    local = local_arr.tolist()
+    forced_arr = np.min(local_arr[:, 1:], axis=1) > local_arr[:, 0] + 2 * VOICED_UNVOICED_COST
+    # lists for the loop: every state's costs where the frame is free, only those into unvoiced
+    # where it is forced (half the conversion on speech with pauses)
+    free_costs = iter(into[~forced_arr[1:]].tolist())
+    forced_costs = iter(into[forced_arr[1:], 0].tolist())
+    forced, local = forced_arr.tolist(), local_arr.tolist()
     inf = float("inf")
-    states = range(S)
     delta = local[0]
     back: list[list[int]] = [[0] * S]
     for t in range(1, T):
-        c, lt = cost[t - 1], local[t]
+        lt = local[t]
         if forced[t]:
-            bi = min(states, key=lambda i: delta[i] + c[i][0])
-            delta = [delta[bi] + c[bi][0] + lt[0]] + [inf] * (S - 1)
+            v = [d + c for d, c in zip(delta, next(forced_costs))]
+            best = min(v)
+            bi = v.index(best)
+            delta = [best + lt[0]] + [inf] * (S - 1)
             back.append([bi] * S)
             continue
-        nd, bk = [0.0] * S, [0] * S
-        for j in states:
-            bi, best = 0, delta[0] + c[0][j]
-            for i in range(1, S):
-                v = delta[i] + c[i][j]
-                if v < best:
-                    bi, best = i, v
-            nd[j], bk[j] = best + lt[j], bi
+        nd, bk = [], []
+        for cj, lj in zip(next(free_costs), lt):
+            v = [d + c for d, c in zip(delta, cj)]
+            best = min(v)
+            bk.append(v.index(best))
+            nd.append(best + lj)
         delta = nd
         back.append(bk)
     path = np.empty(T, dtype=np.int64)
-    state = min(states, key=lambda i: delta[i])
+    state = delta.index(min(delta))
     for t in range(T - 1, -1, -1):
         path[t] = state
         state = back[t][state]

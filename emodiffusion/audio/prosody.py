@@ -205,7 +205,9 @@ def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
     # float32 FFTs (scipy's; half numpy's float64 time): levels in dB need no more digits
     frames = sliding_window_view(seg, win)[::hop][:b - a] * np.hanning(win).astype(np.float32)
     spec = rfft(frames, 512, axis=1)
-    power = (spec.real ** 2 + spec.imag ** 2).astype(np.float64)
+    power = spec.real ** 2
+    power += spec.imag ** 2
+    power = power.astype(np.float64)
     freqs = np.fft.rfftfreq(512, 1.0 / sample_rate)
     low = power[:, (freqs > 50) & (freqs < TILT_SPLIT_HZ)].sum(1)
     high = power[:, (freqs >= TILT_SPLIT_HZ) & (freqs < min(TILT_TOP_HZ, sample_rate / 2))].sum(1)
@@ -280,7 +282,8 @@ def window_features(tr: ProsodyTrack, start_s: float, stop_s: float, *, mode: st
         out[0] = level - (speaker.f0_median if rel else 0.0)
         out[1] = level - take.f0_floor
         out[2] = st.std()
-        out[3] = np.percentile(st, 90) - np.percentile(st, 10)
+        high, low = np.percentile(st, [90, 10])  # one sort for both
+        out[3] = high - low
         out[4] = np.polyfit(t, st, 1)[0] if np.ptp(t) > 0 else 0.0
         adjacent = voiced[1:] & voiced[:-1]
         d = np.abs(np.diff(_semitones(np.maximum(f0, 1e-6))))[adjacent]
