@@ -1,18 +1,24 @@
 """The generated upper face on the 6 real emotional clips: do the emotions' signatures show? (issue 13)
 
     .venv/bin/python benchmarks/real_emotion_faces.py [--checkpoint DIR] [--emotions none,auto] [--temperature 0]
+        [--out benchmarks/results/real_emotion_faces]
 
 For each clip of ../shared/data/real/emotional-speech (evaluation only) and each --emotion
 setting: what the reader heard, and the mean of the signatures the issue names: sadness
 browInnerUp, anger browDown + eyeSquint (both sides averaged), joy eyeSquint + cheekSquint +
 mouthSmile. Targets: sad's browInnerUp above every other clip's; both angry clips' browDown +
-eyeSquint above the happy and sad clips'. Prints a table and the two counts.
+eyeSquint above the happy and sad clips'. Prints a table and the two counts, and writes them
+(with the command, date and machine) to ``--out``.md and .json.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
+import shlex
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +27,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from emodiffusion import fileio  # noqa: E402
 from emodiffusion.blendshapes import MODEL_51  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT  # noqa: E402
 from emodiffusion.pipeline import EmoDiffusionPipeline  # noqa: E402
@@ -44,16 +51,32 @@ def signature(values: np.ndarray, name: str) -> float:
     return float(sum(values[:, idx].mean() for idx in SIGNATURES[name]))
 
 
+def _shown(path: Path) -> str:
+    """A checkpoint folder as the docs name it: relative to the repository where it lies inside."""
+    full = Path(path).resolve()
+    return str(full.relative_to(ROOT)) if full.is_relative_to(ROOT) else str(path)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--emotions", default="none,auto")
     ap.add_argument("--temperature", type=float, default=0.0)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "real_emotion_faces")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
-    print("| --emotion | clip | heard | sad: browInnerUp | angry: browDown + eyeSquint | happy: eyeSquint + cheekSquint + mouthSmile |")
-    print("|---|---|---|---|---|---|")
+    command = "python benchmarks/real_emotion_faces.py " + shlex.join(argv if argv is not None else sys.argv[1:])
+    reader = "no reader" if pipe.reader is None else (f"its reader ({pipe.reader.cfg.pitch} pitch, "
+                                                      f"{pipe.reader.cfg.track_hop_s * 1000:g} ms track)")
+    head = (f"`{command}` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC} ({platform.processor() or platform.machine()}, "
+            f"{os.cpu_count()} cores, one thread; load average {os.getloadavg()[0]:.2f} at the start), "
+            f"{_shown(a.checkpoint)} and {reader}, temperature {a.temperature:g}.")
+    lines = [head, "", "| --emotion | clip | heard | sad: browInnerUp | angry: browDown + eyeSquint "
+             "| happy: eyeSquint + cheekSquint + mouthSmile |", "|---|---|---|---|---|---|"]
+    print("\n".join(lines))
+    counts: list[str] = []
+    result = {"command": command, "checkpoint": str(a.checkpoint), "temperature": a.temperature, "settings": {}}
     for emotion in a.emotions.split(","):
         sig = {}
         for clip in CLIPS:
@@ -61,12 +84,16 @@ def main(argv=None) -> int:
                         temperature=a.temperature, seed=0)
             sig[clip] = {k: signature(anim.values, k) for k in SIGNATURES}
             heard = anim.emotion.summary() if anim.emotion is not None else "-"
-            print(f"| {emotion} | {clip} | {heard} | {sig[clip]['sad']:.3f} | {sig[clip]['angry']:.3f} "
-                  f"| {sig[clip]['happy']:.3f} |", flush=True)
+            lines.append(f"| {emotion} | {clip} | {heard} | {sig[clip]['sad']:.3f} | {sig[clip]['angry']:.3f} "
+                         f"| {sig[clip]['happy']:.3f} |")
+            print(lines[-1], flush=True)
         sad_ok = sum(sig["sad"]["sad"] > sig[c]["sad"] for c in CLIPS if c != "sad")
         angry_ok = sum(sig[a_]["angry"] > sig[o]["angry"] for a_ in ("angry1", "angry2") for o in ("happy", "sad"))
-        print(f"\n--emotion {emotion}: sad's browInnerUp above {sad_ok} of 5 other clips'; "
-              f"angry browDown + eyeSquint above happy/sad in {angry_ok} of 4 pairs\n")
+        result["settings"][emotion] = {"signatures": sig, "sad_above": sad_ok, "angry_pairs": angry_ok}
+        counts.append(f"--emotion {emotion}: sad's browInnerUp above {sad_ok} of 5 other clips'; "
+                      f"angry browDown + eyeSquint above happy/sad in {angry_ok} of 4 pairs")
+        print(f"\n{counts[-1]}\n")
+    fileio.write_result_files(a.out, result, "\n".join(lines) + "\n\n" + "\n\n".join(counts) + "\n")
     return 0
 
 

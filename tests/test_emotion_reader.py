@@ -245,3 +245,38 @@ def test_a_reader_file_with_a_bad_or_unusable_config_is_refused_by_name(tmp_path
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "parselmouth" else real(name, *a))
     with pytest.raises(CheckpointError, match=r"emodiffusion\[praat\]"):
         EmotionReader.load(tmp_path / "r")
+
+
+def test_a_coarser_track_step_keeps_the_pitch_and_the_take_and_its_reader_records_it(tmp_path):
+    """track(hop_s=0.02): half the frames over the same duration, the same pitch; a reader with
+    track_hop_s reads on that step, keeps it through its file, and one saved without the key
+    (every reader before the option) reads on 10 ms."""
+    import json
+
+    x = voice(200.0, seconds=3.0, glide=0.0)
+    fine, coarse = prosody.track(x, SR), prosody.track(x, SR, hop_s=0.02)
+    assert (len(fine.f0), len(coarse.f0)) == (300, 150) and coarse.duration == pytest.approx(fine.duration)
+    assert abs(np.median(12 * np.log2(coarse.f0[coarse.f0 > 0] / 200.0))) < 0.3
+    assert np.mean(coarse.f0 > 0) == pytest.approx(np.mean(fine.f0 > 0), abs=0.05)
+    i = prosody.FEATURE_NAMES.index("rate")   # syllables per second: 3 Hz gating on either step
+    rates = [prosody.window_features(tr, 0.5, 2.5)[i] for tr in (fine, coarse)]
+    assert rates[0] == pytest.approx(rates[1], rel=0.25) and 3.0 < rates[0] < 8.0   # per second of speech
+    torch.manual_seed(0)
+    reader = EmotionReader(ReaderConfig(track_hop_s=0.02))
+    reader.save(tmp_path / "r")
+    again = EmotionReader.load(tmp_path / "r")
+    assert again.cfg.track_hop_s == 0.02
+    assert np.array_equal(again.read(x, SR).probabilities, reader.read(x, SR).probabilities)
+    side = tmp_path / "r.json"
+    meta = json.loads(side.read_text())
+    del meta["config"]["track_hop_s"]
+    side.write_text(json.dumps(meta))
+    assert EmotionReader.load(tmp_path / "r").cfg.track_hop_s == prosody.HOP_S
+
+
+@pytest.mark.parametrize("hop", [0.0, 0.0123, 0.1, "0.02", True])
+def test_a_bad_track_step_is_refused_by_name(hop):
+    with pytest.raises(ValueError, match="track_hop_s"):
+        ReaderConfig(track_hop_s=hop).validate()
+    with pytest.raises(ValueError, match="hop_s"):
+        prosody.track(voice(200.0, seconds=0.5), SR, hop_s=hop)

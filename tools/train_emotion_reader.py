@@ -1,6 +1,6 @@
 """Train and measure the emotion reader (emodiffusion/models/emotion_reader.py); seeded, one thread.
 
-    python tools/train_emotion_reader.py --corpus /work/synth2000 [--mode normalised] [--pitch praat] [--world-lj]
+    python tools/train_emotion_reader.py --corpus /work/synth2000 [--mode normalised] [--pitch praat] [--world-lj] [--track-hop 0.02]
         [--reference] [--f0-shift 6 --shift-copies 2] [--save emodiffusion/weights/default/emotion_reader]
         [--cache /tmp/emotion-reader-cache]
 
@@ -11,6 +11,8 @@ emotion's cue profile (emodiffusion/data/world_prosody.py); LJ001-0025..0032 are
 training track with its F0 moved by a random offset per take in -ST..ST semitones (seeded):
 speakers differ in F0 level more than emotions do, so the classifier is shown the same emotion
 at other voice heights.
+``--track-hop S``: the prosody tracks' step (10 ms unless given; the reader records it): a
+coarser step reads faster (docs/model.md, "The track step").
 Measured: clip accuracy on the synthetic test split (held-out and seen voices, per language),
 on the held-out WORLD clips, and on the real emotional clips in ../shared/data/real/emotional-speech
 (evaluation only; never trained on) as counts: top-1 of the five with a class, arousal of the
@@ -45,22 +47,23 @@ LJ_HELD_OUT = {f"LJ001-00{i}" for i in range(25, 33)}
 FPS = 25.0
 
 
-def _cache_path(cache: Path, name: str, pitch: str) -> Path:
-    """The tracks' cache file: per pitch tracker, and per version of the project's (a changed
-    tracker gives new tracks)."""
+def _cache_path(cache: Path, name: str, pitch: str, hop_s: float) -> Path:
+    """The tracks' cache file: per pitch tracker, per version of the project's (a changed
+    tracker gives new tracks), and per track step (the 10 ms files keep their old names)."""
     from emodiffusion.audio.pitch import VERSION
 
-    return cache / f"{name}_{pitch}{VERSION if pitch == 'autocorrelation' else ''}.npz"
+    step = "" if hop_s == prosody.HOP_S else f"_hop{round(hop_s * SAMPLE_RATE)}"
+    return cache / f"{name}_{pitch}{VERSION if pitch == 'autocorrelation' else ''}{step}.npz"
 
 
-def _tracks(cache: Path, name: str, items, pitch: str):
-    """{key: ProsodyTrack} for (key, audio-thunk) items, cached as one npz per pitch tracker (no pickle)."""
-    path = _cache_path(cache, name, pitch)
+def _tracks(cache: Path, name: str, items, pitch: str, hop_s: float):
+    """{key: ProsodyTrack} for (key, audio-thunk) items, cached as one npz per pitch tracker and step (no pickle)."""
+    path = _cache_path(cache, name, pitch, hop_s)
     if path.is_file():
         z = np.load(path, allow_pickle=False)
         keys = sorted({k.rsplit("/", 1)[0] for k in z.files})
-        return {k: prosody.ProsodyTrack(z[f"{k}/f0"], z[f"{k}/energy"], z[f"{k}/tilt"]) for k in keys}
-    out = {k: prosody.track(thunk(), SAMPLE_RATE, pitch=pitch) for k, thunk in items}
+        return {k: prosody.ProsodyTrack(z[f"{k}/f0"], z[f"{k}/energy"], z[f"{k}/tilt"], hop_s) for k in keys}
+    out = {k: prosody.track(thunk(), SAMPLE_RATE, pitch=pitch, hop_s=hop_s) for k, thunk in items}
     arrays = {f"{k}/{f}": getattr(tr, f) for k, tr in out.items() for f in ("f0", "energy", "tilt")}
     with fileio.atomic_path(path, overwrite=True) as tmp:  # runs side by side write their own temporaries
         np.savez(tmp, **arrays)
@@ -107,7 +110,7 @@ def synth_data(corpus, tracks, cfg, split, use_reference):
     return np.array(X, np.float32), np.array(Y), np.array(I, np.float32), np.array(clip)
 
 
-def world_lj(cache: Path, seed: int, pitch: str):
+def world_lj(cache: Path, seed: int, pitch: str, hop_s: float):
     """{(clip, emotion): track} of WORLD renditions, and {clip: track} of the originals. The
     renditions' audio is cached too (float32 npz), so another pitch tracker needs no WORLD run."""
     from emodiffusion.data.world_prosody import WorldAnalysis
@@ -116,10 +119,10 @@ def world_lj(cache: Path, seed: int, pitch: str):
     if not clips:
         raise SystemExit(f"{LJ_DIR}: no LJ Speech clips (needed by --world-lj)")
     audio = {c: load_audio(LJ_DIR / f"{c}.wav", SAMPLE_RATE) for c in clips}
-    originals = _tracks(cache, "lj_original", [(c, lambda c=c: audio[c]) for c in clips], pitch)
+    originals = _tracks(cache, "lj_original", [(c, lambda c=c: audio[c]) for c in clips], pitch, hop_s)
     wav_path = cache / f"lj_world_seed{seed}_audio.npz"
     items = []
-    if not _cache_path(cache, f"lj_world_seed{seed}", pitch).is_file():
+    if not _cache_path(cache, f"lj_world_seed{seed}", pitch, hop_s).is_file():
         if not wav_path.is_file():
             rng = np.random.default_rng(seed)
             for j, c in enumerate(clips):
@@ -132,7 +135,7 @@ def world_lj(cache: Path, seed: int, pitch: str):
                 np.savez(tmp, **{k: np.asarray(f(), np.float32) for k, f in items})
         z = np.load(wav_path, allow_pickle=False)  # every tracker reads the same (saved) samples
         items = [(k, lambda k=k: z[k]) for k in z.files]
-    rendered = _tracks(cache, f"lj_world_seed{seed}", items, pitch)
+    rendered = _tracks(cache, f"lj_world_seed{seed}", items, pitch, hop_s)
     return rendered, originals
 
 
@@ -156,7 +159,7 @@ def shifted(tracks: dict, rng: np.random.Generator, semitones: float) -> dict:
     out = {}
     for k, tr in tracks.items():
         factor = 2.0 ** (rng.uniform(-semitones, semitones) / 12.0)
-        out[k] = prosody.ProsodyTrack(f0=tr.f0 * factor, energy=tr.energy, tilt=tr.tilt)
+        out[k] = prosody.ProsodyTrack(f0=tr.f0 * factor, energy=tr.energy, tilt=tr.tilt, hop_s=tr.hop_s)
     return out
 
 
@@ -205,12 +208,14 @@ def real_counts(model):
     return rows, top1, ar
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--corpus", required=True, help="the synthetic corpus (train and test splits)")
     ap.add_argument("--mode", default="normalised", choices=prosody.MODES)
     ap.add_argument("--pitch", default="autocorrelation", choices=prosody.PITCH_TRACKERS,
                     help="the F0 tracker (prosody.PITCH_TRACKERS; praat needs praat-parselmouth)")
+    ap.add_argument("--track-hop", type=float, default=prosody.HOP_S,
+                    help="seconds between track frames (the reader records it; 0.01 for the readers before 2026-12-24)")
     ap.add_argument("--world-lj", action="store_true", help="add WORLD renditions of the LJ Speech clips")
     ap.add_argument("--no-synth", action="store_true", help="train on the WORLD clips only")
     ap.add_argument("--reference", action="store_true", help="levels re a neutral clip of the same voice")
@@ -231,21 +236,27 @@ def main(argv=None) -> int:
         # a whole-take shift cancels in features taken relative to the take, and would break the
         # tie between a take and its reference clip
         ap.error("--f0-shift: only with --mode absolute and without --reference")
+    return a
+
+
+def run(a: argparse.Namespace) -> dict:
+    """Train one reader as ``a`` says and measure it: its accuracies, the real clips' readings and
+    counts, and the model itself (``"model"``)."""
     torch.set_num_threads(1)
     t0 = time.time()
-    cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth, pitch=a.pitch)
-    cfg.validate("--mode/--smooth/--pitch")
+    cfg = ReaderConfig(mode=a.mode, smooth_windows=a.smooth, pitch=a.pitch, track_hop_s=a.track_hop)
+    cfg.validate("--mode/--smooth/--pitch/--track-hop")
     cache = Path(a.cache)
     corpus = Corpus(a.corpus)
     recs = [r for s in ("train", "test") for r in corpus.split(s)]
     tracks = _tracks(cache, "synth_" + Path(a.corpus).name, [(r.id, lambda r=r: corpus.load_audio(r)) for r in recs],
-                     a.pitch)
+                     a.pitch, a.track_hop)
     parts = []
     if not a.no_synth:
         parts.append(synth_data(corpus, tracks, cfg, "train", a.reference))
     lj_val = None
     if a.world_lj or a.no_synth:
-        rendered, originals = world_lj(cache, a.seed, a.pitch)
+        rendered, originals = world_lj(cache, a.seed, a.pitch, a.track_hop)
         parts.append(lj_data(rendered, originals, cfg, False, a.reference))
         lj_val = lj_data(rendered, originals, cfg, True, a.reference)
     rng = np.random.default_rng(a.seed + 1)
@@ -270,7 +281,16 @@ def main(argv=None) -> int:
         per_lang[lg] = clip_accuracy(model, Xs[m], Ys[m], cs[m])[0]
     lj_acc = clip_accuracy(model, *[lj_val[i] for i in (0, 1, 3)])[0] if lj_val else float("nan")
     rows, top1, ar = real_counts(model)
-    print(f"training windows {len(X)}; {time.time() - t0:.0f} s")
+    return {"model": model, "cfg": cfg, "windows": len(X), "seconds": time.time() - t0, "held_out": acc_held,
+            "n_held_out": n_held, "seen": acc_seen, "n_seen": n_seen, "per_language": per_lang, "world_lj": lj_acc,
+            "real": rows, "real_top1": top1, "real_arousal": ar}
+
+
+def main(argv=None) -> int:
+    a = parse_args(argv)
+    r = run(a)
+    model, rows, top1, ar, acc_held = r["model"], r["real"], r["real_top1"], r["real_arousal"], r["held_out"]
+    print(f"training windows {r['windows']}; {r['seconds']:.0f} s")
     for name, (label, read, p, arousal, inten) in rows.items():
         print(f"  {name}: label {label or '(no class)'}, read {read} {p:.2f}, arousal {arousal:.2f}, intensity {inten:.2f}")
     print("| mode | training | reference | synth test, held-out voices | seen voices | held-out voices per language "
@@ -278,9 +298,9 @@ def main(argv=None) -> int:
     train_desc = "+".join((["synth"] if not a.no_synth else []) + (["WORLD-LJ"] if (a.world_lj or a.no_synth) else []))
     if a.f0_shift > 0:
         train_desc += f", F0 shifted +-{a.f0_shift:g} st x{a.shift_copies}"
-    langs = ", ".join(f"{k} {v:.2f}" for k, v in per_lang.items())
-    print(f"| {a.mode} | {train_desc} | {'yes' if a.reference else 'no'} | {acc_held:.3f} ({n_held}) | {acc_seen:.3f} ({n_seen}) "
-          f"| {langs} | {lj_acc:.3f} | {top1}/5 | {ar}/5 | {rows['disgust'][1]} |")
+    langs = ", ".join(f"{k} {v:.2f}" for k, v in r["per_language"].items())
+    print(f"| {a.mode} | {train_desc} | {'yes' if a.reference else 'no'} | {acc_held:.3f} ({r['n_held_out']}) "
+          f"| {r['seen']:.3f} ({r['n_seen']}) | {langs} | {r['world_lj']:.3f} | {top1}/5 | {ar}/5 | {rows['disgust'][1]} |")
     if a.save:
         extra = {"trained_by": "tools/train_emotion_reader.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                  "synth_test_held_out_voices": acc_held, "real_top1_of_5": top1, "real_arousal_of_5": ar}

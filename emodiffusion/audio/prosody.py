@@ -1,7 +1,7 @@
 """Prosodic features of speech for reading its emotion: pitch, energy, rate, spectral tilt.
 
-    audio (16 kHz mono) --pitch tracker--> F0 every 10 ms (0 where unvoiced)
-                        --short-time spectra--> energy (dB) and spectral tilt every 10 ms
+    audio (16 kHz mono) --pitch tracker--> F0 every hop (10 ms unless the reader says; 0 where unvoiced)
+                        --short-time spectra--> energy (dB) and spectral tilt every hop
       -> ``ProsodyTrack``; ``SpeakerStats`` of the take (or of a reference clip of the same voice)
       -> ``window_features``: one vector per window
 
@@ -33,7 +33,9 @@ from scipy.fft import rfft
 from emodiffusion.audio.loading import resample
 from emodiffusion.timing import SAMPLE_RATE
 
-HOP_S = 0.01                 # the tracks' time step
+HOP_S = 0.01                 # the tracks' time step unless given (a reader records its own:
+                             # ReaderConfig.track_hop_s)
+PEAK_SMOOTH_S = 0.05         # the energy contour's smoothing span before its peaks are counted
 PITCH_FLOOR_HZ = 60.0
 PITCH_CEILING_HZ = 600.0
 TILT_SPLIT_HZ = 1000.0       # tilt: energy above vs below (eGeMAPS' alpha ratio splits here too)
@@ -52,7 +54,7 @@ FEATURE_NAMES = (
     "f0_sd",           # standard deviation of F0 (semitones)
     "f0_range",        # 90th - 10th percentile of F0 (semitones)
     "f0_slope",        # least-squares slope of F0 over the window (semitones per second)
-    "f0_delta",        # mean |F0 change| between adjacent voiced 10 ms frames (semitones)
+    "f0_delta",        # mean |F0 change| between adjacent voiced frames (semitones)
     "voiced",          # fraction of the window's frames that are voiced
     "energy_level",    # mean energy of voiced frames (dB; see MODES)
     "energy_sd",       # standard deviation of energy over non-pause frames (dB)
@@ -72,19 +74,30 @@ class ProsodyTrack:
     f0: np.ndarray        # [N] Hz, 0 where unvoiced
     energy: np.ndarray    # [N] dB re full scale
     tilt: np.ndarray      # [N] dB, energy 1-5 kHz minus 0-1 kHz
+    hop_s: float = HOP_S  # frame k is centred at (k + 0.5) * hop_s
 
     @property
     def duration(self) -> float:
-        return len(self.f0) * HOP_S
+        return len(self.f0) * self.hop_s
 
 
 def _semitones(hz: np.ndarray) -> np.ndarray:
     return 12.0 * np.log2(np.maximum(hz, 1e-6) / 100.0)
 
 
+def check_hop(hop_s, where: str = "hop_s") -> float:
+    """A track step: 5 to 50 ms (a pitch frame is 50 ms) and a whole number of samples at 16 kHz."""
+    ok = (isinstance(hop_s, (int, float)) and not isinstance(hop_s, bool) and 0.005 <= hop_s <= 0.05
+          and abs(hop_s * SAMPLE_RATE - round(hop_s * SAMPLE_RATE)) < 1e-6)
+    if not ok:
+        raise ValueError(f"{where}: the track step must be 0.005 to 0.05 s and a whole number of samples "
+                         f"at {SAMPLE_RATE} Hz, got {hop_s!r}")
+    return float(hop_s)
+
+
 def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S,
-          pitch: str = "autocorrelation") -> ProsodyTrack:
-    """F0, energy and tilt every 10 ms of a mono float signal.
+          pitch: str = "autocorrelation", hop_s: float = HOP_S) -> ProsodyTrack:
+    """F0, energy and tilt every ``hop_s`` (10 ms unless given) of a mono float signal.
 
     Audio longer than ``block_s`` is tracked ``block_s`` at a time, so memory stays flat in its
     length (an hour tracked whole needs several GB of frames and spectra). Energy and tilt are
@@ -105,22 +118,23 @@ def track(audio: np.ndarray, sample_rate: int, *, block_s: float = TRACK_BLOCK_S
         raise ValueError(f"block_s must be > 0, got {block_s}")
     if sample_rate != SAMPLE_RATE:
         # once for the take, not per block (a block's resampling would start between samples),
-        # and on the hop grid the frames assume (10 ms = 160 samples)
+        # and on the hop grid the frames assume (a whole number of samples per hop)
         audio, sample_rate = resample(audio, sample_rate, SAMPLE_RATE), SAMPLE_RATE
     if pitch not in PITCH_TRACKERS:
         raise ValueError(f"pitch: must be one of {', '.join(PITCH_TRACKERS)}, got {pitch!r}")
-    n = int(len(audio) / (HOP_S * sample_rate))
-    per_block = max(1, int(round(block_s / HOP_S)))
+    hop_s = check_hop(hop_s)
+    n = int(len(audio) / (hop_s * sample_rate))
+    per_block = max(1, int(round(block_s / hop_s)))
     if pitch == "praat":
         peak = None if per_block >= n else _global_peak(audio)
         f0_of = _praat_f0
     else:
         peak = _global_peak(audio)  # one take, one voicing threshold, however it is split
         f0_of = _autocorrelation_f0
-    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak, f0_of=f0_of)
+    parts = [_track_frames(audio, sample_rate, a, min(n, a + per_block), peak=peak, f0_of=f0_of, hop_s=hop_s)
              for a in range(0, n, per_block)]
     f0, energy, tilt = (np.concatenate(x) for x in zip(*parts))
-    return ProsodyTrack(f0=f0, energy=energy, tilt=tilt)
+    return ProsodyTrack(f0=f0, energy=energy, tilt=tilt, hop_s=hop_s)
 
 
 def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> float:
@@ -129,29 +143,29 @@ def _global_peak(audio: np.ndarray, chunk: int = 1 << 20) -> float:
     return max(float(np.max(np.abs(audio[i:i + chunk].astype(np.float64) - mean))) for i in range(0, len(audio), chunk))
 
 
-def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: float | None, f0_of):
-    """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * HOP_S)."""
-    energy, tilt = zip(*(_spectral_frames(audio, sample_rate, c, min(b, c + SPECTRUM_CHUNK))
+def _track_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, *, peak: float | None, f0_of, hop_s: float):
+    """F0, energy and tilt of track frames [a, b) (frame k centred at (k + 0.5) * hop_s)."""
+    energy, tilt = zip(*(_spectral_frames(audio, sample_rate, c, min(b, c + SPECTRUM_CHUNK), hop_s)
                          for c in range(a, b, SPECTRUM_CHUNK)))
-    return f0_of(audio, sample_rate, a, b, peak), np.concatenate(energy), np.concatenate(tilt)
+    return f0_of(audio, sample_rate, a, b, peak, hop_s), np.concatenate(energy), np.concatenate(tilt)
 
 
-def _autocorrelation_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float) -> np.ndarray:
+def _autocorrelation_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float, hop_s: float) -> np.ndarray:
     """audio/pitch.py's F0 at frames [a, b): the path is found over TRACK_MARGIN_S of frames either
     side too (their audio included), so a block's edge does not cut it where the take's would not."""
     from emodiffusion.audio.pitch import track_f0
 
-    hop = int(HOP_S * sample_rate)
-    margin = int(round(TRACK_MARGIN_S / HOP_S))
+    hop = int(round(hop_s * sample_rate))
+    margin = int(round(TRACK_MARGIN_S / hop_s))
     first, last = max(0, a - margin), min(int(len(audio) / hop), b + margin)
     # the frames' audio, with a second to spare either side (a frame reaches 25 ms past its time)
     lo, hi = max(0, first * hop - sample_rate), min(len(audio), last * hop + sample_rate)
-    times = (np.arange(first, last) + 0.5) * HOP_S - lo / sample_rate
+    times = (np.arange(first, last) + 0.5) * hop_s - lo / sample_rate
     f0 = track_f0(audio[lo:hi], sample_rate, times, floor=PITCH_FLOOR_HZ, ceiling=PITCH_CEILING_HZ, peak=peak)
     return f0[a - first:b - first]
 
 
-def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float | None) -> np.ndarray:
+def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float | None, hop_s: float) -> np.ndarray:
     """Praat's F0 at frames [a, b). ``peak``: None for the whole take in one piece; else the
     take's peak from _global_peak."""
     try:
@@ -160,8 +174,8 @@ def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float |
         raise ImportError("this reader was trained with Praat's pitch tracker (pitch = 'praat'), which needs "
                            "praat-parselmouth: pip install 'emodiffusion[praat]'") from None
 
-    hop = int(HOP_S * sample_rate)
-    times = (np.arange(a, b) + 0.5) * HOP_S
+    hop = int(round(hop_s * sample_rate))
+    times = (np.arange(a, b) + 0.5) * hop_s
     if peak is None:
         lo, hi = 0, len(audio)
         sound = np.asarray(audio, dtype=np.float64)
@@ -178,7 +192,7 @@ def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float |
         end = 0 if lo > 0 else len(sound) - 1
         sound[end] = float(np.mean(sound)) + peak
     pitch = parselmouth.Sound(sound, sampling_frequency=sample_rate).to_pitch(
-        time_step=HOP_S, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
+        time_step=hop_s, pitch_floor=PITCH_FLOOR_HZ, pitch_ceiling=PITCH_CEILING_HZ)
     xs, hz = pitch.xs() + lo / sample_rate, pitch.selected_array["frequency"]
     # Praat's frames sit on their own grid; take the first at or after each time (0 = unvoiced
     # stays 0). Where the grids coincide, "at" must not hang on the last bit of xs, which a
@@ -188,11 +202,11 @@ def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float |
     return hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
 
 
-def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int):
+def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, hop_s: float = HOP_S):
     """Energy and tilt of track frames [a, b): per frame, so any split gives the same values. Kept
     to SPECTRUM_CHUNK frames at a time: a whole 120-s block's frames and spectra are hundreds of MB
     (10 min of audio: 601 MB peak against 463 MB, docs/inference.md "Long audio")."""
-    hop = int(HOP_S * sample_rate)
+    hop = int(round(hop_s * sample_rate))
     # 25 ms Hann frames centred on the track's times: frame k reads samples from
     # k * hop + hop // 2 - win // 2, zeros outside the audio.
     win = int(0.025 * sample_rate)
@@ -230,24 +244,30 @@ class SpeakerStats:
     def of(cls, tr: ProsodyTrack, where: str = "audio") -> "SpeakerStats":
         voiced = tr.f0 > 0
         if voiced.sum() < 5:
-            raise ProsodyError(f"{where}: no voiced speech found (fewer than 5 voiced 10 ms frames)")
+            raise ProsodyError(f"{where}: no voiced speech found (fewer than 5 voiced frames)")
         st = _semitones(tr.f0[voiced])
         return cls(float(np.median(st)), float(np.percentile(st, 5)), float(np.median(tr.energy[voiced])),
                    float(np.median(tr.tilt[voiced])), float(tr.energy.max()))
 
 
-def _count_peaks(env: np.ndarray, min_rise_db: float = 3.0) -> int:
-    """Local maxima of a smoothed energy contour that stand min_rise_db above the dip before them
-    (the dip: the lowest point since the last counted peak, or since the start)."""
+def _smooth_frames(hop_s: float) -> int:
+    """PEAK_SMOOTH_S in frames of the track, odd and at least 3 (5 at 10 ms)."""
+    return max(3, int(round(PEAK_SMOOTH_S / hop_s)) | 1)
+
+
+def _count_peaks(env: np.ndarray, min_rise_db: float = 3.0, width: int = 5) -> int:
+    """Local maxima of a smoothed energy contour (a moving average over ``width`` frames) that
+    stand min_rise_db above the dip before them (the dip: the lowest point since the last counted
+    peak, or since the start)."""
     if len(env) < 3:
         return 0
-    smooth = np.convolve(env, np.ones(5) / 5, mode="same")
+    smooth = np.convolve(env, np.ones(width) / width, mode="same")
     inner = smooth[1:-1]
     maxima = np.flatnonzero((inner >= smooth[:-2]) & (inner > smooth[2:])) + 1
     if len(maxima) == 0:
         return 0
     # the lowest point of smooth[1..m] up to each maximum m, segment by segment: only the maxima
-    # need a Python step (a few per window, not every 10 ms frame)
+    # need a Python step (a few per window, not every frame)
     seg_min = np.minimum.reduceat(smooth[1:maxima[-1] + 1], np.concatenate([[0], maxima[:-1]]))
     peaks, low = 0, smooth[0]
     for m, lowest in zip(maxima.tolist(), seg_min.tolist()):
@@ -269,14 +289,15 @@ def window_features(tr: ProsodyTrack, start_s: float, stop_s: float, *, mode: st
         raise ValueError(f"prosody mode must be one of {', '.join(MODES)}, got {mode!r}")
     take = take or SpeakerStats.of(tr)
     speaker = speaker or take
-    a, b = int(start_s / HOP_S), max(int(start_s / HOP_S) + 1, int(round(stop_s / HOP_S)))
+    hop = tr.hop_s
+    a, b = int(start_s / hop), max(int(start_s / hop) + 1, int(round(stop_s / hop)))
     f0, en, tl = tr.f0[a:b], tr.energy[a:b], tr.tilt[a:b]
     voiced = f0 > 0
     speech = en > take.energy_max - SILENCE_DB
     out = np.zeros(NUM_FEATURES)
     if voiced.sum() >= 3:
         st = _semitones(f0[voiced])
-        t = np.nonzero(voiced)[0] * HOP_S
+        t = np.nonzero(voiced)[0] * hop
         level = float(np.median(st))
         rel = mode != "absolute"
         out[0] = level - (speaker.f0_median if rel else 0.0)
@@ -294,7 +315,7 @@ def window_features(tr: ProsodyTrack, start_s: float, stop_s: float, *, mode: st
         out[0] = speaker.f0_median
     out[6] = voiced.mean()
     out[8] = en[speech].std() if speech.sum() > 1 else 0.0
-    out[10] = _count_peaks(en) / max(speech.sum() * HOP_S, 0.1)
+    out[10] = _count_peaks(en, width=_smooth_frames(hop)) / max(speech.sum() * hop, 0.1)
     out[11] = 1.0 - speech.mean()
     return out
 

@@ -1,6 +1,6 @@
 """The emotion reader: what emotion the voice carries, per window, measured apart from the face.
 
-    audio -> prosody.track (F0, energy, tilt every 10 ms)
+    audio -> prosody.track (F0, energy, tilt every ``track_hop_s``)
           -> windows of ``window_s`` every ``hop_s`` -> prosody.window_features
           -> standardised (training statistics, saved as buffers) -> small MLP
           -> probabilities over the nine emotions + an intensity in 0..1, per window
@@ -38,6 +38,7 @@ class ReaderConfig:
     hidden: int = 32
     smooth_windows: int = 3    # moving average over this many windows (odd; 1 = none)
     pitch: str = "autocorrelation"  # prosody.PITCH_TRACKERS (readers saved without it used "praat")
+    track_hop_s: float = prosody.HOP_S  # the tracks' step (readers saved without it used 10 ms)
 
     def validate(self, where: str = "ReaderConfig") -> None:
         if self.mode not in prosody.MODES:
@@ -46,6 +47,7 @@ class ReaderConfig:
             raise ValueError(f"{where}: need window_s > 0 and 0 < hop_s <= window_s")
         if self.pitch not in prosody.PITCH_TRACKERS:
             raise ValueError(f"{where}.pitch: must be one of {', '.join(prosody.PITCH_TRACKERS)}, got {self.pitch!r}")
+        prosody.check_hop(self.track_hop_s, f"{where}.track_hop_s")
         if self.smooth_windows < 1 or self.smooth_windows % 2 == 0:
             raise ValueError(f"{where}.smooth_windows: must be an odd number >= 1, got {self.smooth_windows}")
 
@@ -53,7 +55,7 @@ class ReaderConfig:
 def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
                   reference: prosody.SpeakerStats | None = None, where: str = "audio"):
     """(window (start, stop) list, features [N, F]) of one take."""
-    tr = prosody.track(audio, sample_rate, pitch=cfg.pitch)
+    tr = prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s)
     take = prosody.SpeakerStats.of(tr, where)
     wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
     x = np.stack([prosody.window_features(tr, a, b, mode=cfg.mode, speaker=reference, take=take) for a, b in wins])
@@ -61,10 +63,10 @@ def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
 
 
 def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference", *,
-                    pitch: str = "autocorrelation") -> prosody.SpeakerStats:
+                    pitch: str = "autocorrelation", hop_s: float = prosody.HOP_S) -> prosody.SpeakerStats:
     """A neutral clip of the same voice -> the levels the normalised features are taken against
-    (``pitch``: the reader's tracker, so the levels are on the reader's scale)."""
-    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate, pitch=pitch), where)
+    (``pitch``, ``hop_s``: the reader's tracker and step, so the levels are on the reader's scale)."""
+    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate, pitch=pitch, hop_s=hop_s), where)
 
 
 def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: int, *, reference=None,
@@ -74,7 +76,7 @@ def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: i
     if reader is None:
         return None
     ref = None if reference is None else reference_stats(reference, sample_rate, where=f"{where}: reference",
-                                                            pitch=reader.cfg.pitch)
+                                                            pitch=reader.cfg.pitch, hop_s=reader.cfg.track_hop_s)
     try:
         return reader.read(audio, sample_rate, reference=ref, where=where)
     except prosody.ProsodyError:
