@@ -280,3 +280,25 @@ def test_a_bad_track_step_is_refused_by_name(hop):
         ReaderConfig(track_hop_s=hop).validate()
     with pytest.raises(ValueError, match="hop_s"):
         prosody.track(voice(200.0, seconds=0.5), SR, hop_s=hop)
+
+
+def test_each_windows_features_are_those_of_its_own_stretch_of_track():
+    """windows_features computes the per-frame arrays once for the track: each window's row must
+    be what that window's frames alone give (no frame of a neighbour in its F0 changes), and the
+    slope the least-squares line's (np.polyfit's)."""
+    x = np.concatenate([voice(150.0, seconds=2.0, glide=3.0), voice(230.0, seconds=2.0, seed=1)])
+    for hop in (0.01, 0.02):
+        tr = prosody.track(x, SR, hop_s=hop)
+        take = prosody.SpeakerStats.of(tr)
+        wins = prosody.reader_windows(tr.duration, 1.0, 0.35)
+        rows = prosody.windows_features(tr, wins, mode="absolute", take=take)
+        assert rows.shape == (len(wins), prosody.NUM_FEATURES) and len(wins) >= 8
+        for (start, stop), row in zip(wins, rows):
+            a, b = int(start / hop), int(round(stop / hop))
+            alone = prosody.ProsodyTrack(tr.f0[a:b], tr.energy[a:b], tr.tilt[a:b], hop)
+            assert np.allclose(row, prosody.window_features(alone, 0.0, (b - a) * hop, mode="absolute", take=take),
+                               rtol=1e-9, atol=1e-9)
+            voiced = tr.f0[a:b] > 0
+            st = 12 * np.log2(tr.f0[a:b][voiced] / 100.0)
+            slope = np.polyfit(np.flatnonzero(voiced) * hop, st, 1)[0]
+            assert row[prosody.FEATURE_NAMES.index("f0_slope")] == pytest.approx(slope, rel=1e-9, abs=1e-9)

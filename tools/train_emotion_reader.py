@@ -73,8 +73,7 @@ def _tracks(cache: Path, name: str, items, pitch: str, hop_s: float):
 def _windows(tr, cfg, reference=None):
     take = prosody.SpeakerStats.of(tr)
     wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    x = np.stack([prosody.window_features(tr, a, b, mode=cfg.mode, speaker=reference, take=take) for a, b in wins])
-    return wins, x
+    return wins, prosody.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
 
 
 def _label_at(rec, t: float):

@@ -3,7 +3,7 @@
     audio (16 kHz mono) --pitch tracker--> F0 every hop (10 ms unless the reader says; 0 where unvoiced)
                         --short-time spectra--> energy (dB) and spectral tilt every hop
       -> ``ProsodyTrack``; ``SpeakerStats`` of the take (or of a reference clip of the same voice)
-      -> ``window_features``: one vector per window
+      -> ``windows_features``: one vector per window
 
 Two pitch trackers (``PITCH_TRACKERS``), the same method: ``"autocorrelation"`` (audio/pitch.py,
 numpy, MIT like the project, the default) and ``"praat"`` (Praat's "To Pitch (ac)" through
@@ -280,43 +280,57 @@ def _count_peaks(env: np.ndarray, min_rise_db: float = 3.0, width: int = 5) -> i
 
 def window_features(tr: ProsodyTrack, start_s: float, stop_s: float, *, mode: str = "normalised",
                     speaker: SpeakerStats | None = None, take: SpeakerStats | None = None) -> np.ndarray:
-    """[NUM_FEATURES] for the window [start_s, stop_s) of the track.
+    """[NUM_FEATURES] for the window [start_s, stop_s) of the track (``windows_features`` of one window)."""
+    return windows_features(tr, [(start_s, stop_s)], mode=mode, speaker=speaker, take=take)[0]
+
+
+def windows_features(tr: ProsodyTrack, windows, *, mode: str = "normalised", speaker: SpeakerStats | None = None,
+                     take: SpeakerStats | None = None) -> np.ndarray:
+    """[len(windows), NUM_FEATURES] for (start_s, stop_s) windows of the track.
 
     ``take`` holds the whole take's statistics (floor, pause threshold); ``speaker`` the levels
-    the normalised features are relative to (default: the take's).
+    the normalised features are relative to (default: the take's). What is per frame (semitones,
+    their changes, pause frames) is computed once for the track, the statistics per window.
     """
     if mode not in MODES:
         raise ValueError(f"prosody mode must be one of {', '.join(MODES)}, got {mode!r}")
     take = take or SpeakerStats.of(tr)
     speaker = speaker or take
     hop = tr.hop_s
-    a, b = int(start_s / hop), max(int(start_s / hop) + 1, int(round(stop_s / hop)))
-    f0, en, tl = tr.f0[a:b], tr.energy[a:b], tr.tilt[a:b]
-    voiced = f0 > 0
-    speech = en > take.energy_max - SILENCE_DB
-    out = np.zeros(NUM_FEATURES)
-    if voiced.sum() >= 3:
-        st = _semitones(f0[voiced])
-        t = np.nonzero(voiced)[0] * hop
-        level = float(np.median(st))
-        rel = mode != "absolute"
-        out[0] = level - (speaker.f0_median if rel else 0.0)
-        out[1] = level - take.f0_floor
-        out[2] = st.std()
-        high, low = np.percentile(st, [90, 10])  # one sort for both
-        out[3] = high - low
-        out[4] = np.polyfit(t, st, 1)[0] if np.ptp(t) > 0 else 0.0
-        adjacent = voiced[1:] & voiced[:-1]
-        d = np.abs(np.diff(_semitones(np.maximum(f0, 1e-6))))[adjacent]
-        out[5] = float(d.mean()) if d.size else 0.0
-        out[7] = en[voiced].mean() - (speaker.energy_median if rel else 0.0)
-        out[9] = tl[voiced].mean() - (speaker.tilt_median if mode == "normalised" else 0.0)
-    elif mode == "absolute":
-        out[0] = speaker.f0_median
-    out[6] = voiced.mean()
-    out[8] = en[speech].std() if speech.sum() > 1 else 0.0
-    out[10] = _count_peaks(en, width=_smooth_frames(hop)) / max(speech.sum() * hop, 0.1)
-    out[11] = 1.0 - speech.mean()
+    rel = mode != "absolute"
+    voiced_all = tr.f0 > 0
+    semis = _semitones(np.maximum(tr.f0, 1e-6))  # voiced F0 is >= the floor, so these are its semitones
+    change = np.abs(np.diff(semis))
+    both_voiced = voiced_all[1:] & voiced_all[:-1]
+    speech_all = tr.energy > take.energy_max - SILENCE_DB
+    width = _smooth_frames(hop)
+    out = np.zeros((len(windows), NUM_FEATURES))
+    for row, (start_s, stop_s) in zip(out, windows):
+        a, b = int(start_s / hop), max(int(start_s / hop) + 1, int(round(stop_s / hop)))
+        en, tl = tr.energy[a:b], tr.tilt[a:b]
+        voiced, speech = voiced_all[a:b], speech_all[a:b]
+        if voiced.sum() >= 3:
+            st = semis[a:b][voiced]
+            level = float(np.median(st))
+            row[0] = level - (speaker.f0_median if rel else 0.0)
+            row[1] = level - take.f0_floor
+            row[2] = st.std()
+            high, low = np.percentile(st, [90, 10])  # one sort for both
+            row[3] = high - low
+            t = np.flatnonzero(voiced) * hop
+            tc = t - t.mean()
+            span = float(tc @ tc)
+            row[4] = float(tc @ (st - st.mean())) / span if span > 0 else 0.0  # least-squares slope
+            d = change[a:b - 1][both_voiced[a:b - 1]]
+            row[5] = float(d.mean()) if d.size else 0.0
+            row[7] = en[voiced].mean() - (speaker.energy_median if rel else 0.0)
+            row[9] = tl[voiced].mean() - (speaker.tilt_median if mode == "normalised" else 0.0)
+        elif mode == "absolute":
+            row[0] = speaker.f0_median
+        row[6] = voiced.mean()
+        row[8] = en[speech].std() if speech.sum() > 1 else 0.0
+        row[10] = _count_peaks(en, width=width) / max(speech.sum() * hop, 0.1)
+        row[11] = 1.0 - speech.mean()
     return out
 
 

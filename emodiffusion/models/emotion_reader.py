@@ -1,7 +1,7 @@
 """The emotion reader: what emotion the voice carries, per window, measured apart from the face.
 
     audio -> prosody.track (F0, energy, tilt every ``track_hop_s``)
-          -> windows of ``window_s`` every ``hop_s`` -> prosody.window_features
+          -> windows of ``window_s`` every ``hop_s`` -> prosody.windows_features
           -> standardised (training statistics, saved as buffers) -> small MLP
           -> probabilities over the nine emotions + an intensity in 0..1, per window
           -> smoothed over ``smooth_windows`` neighbouring windows -> EmotionTrack
@@ -58,7 +58,7 @@ def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
     tr = prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s)
     take = prosody.SpeakerStats.of(tr, where)
     wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    x = np.stack([prosody.window_features(tr, a, b, mode=cfg.mode, speaker=reference, take=take) for a, b in wins])
+    x = prosody.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
     return wins, x.astype(np.float32)
 
 
