@@ -62,8 +62,8 @@ def timing(audio: np.ndarray, runs: int) -> dict:
     """Seconds of each tracker's F0 alone (the energy and tilt are the same code for both)."""
     n = int(len(audio) / (prosody.HOP_S * SAMPLE_RATE))
     peak = prosody._global_peak(audio)
-    fns = {"autocorrelation": lambda: prosody._autocorrelation_f0(audio, SAMPLE_RATE, 0, n, peak),
-           "praat": lambda: prosody._praat_f0(audio, SAMPLE_RATE, 0, n, None)}
+    fns = {"autocorrelation": lambda: prosody._autocorrelation_f0(audio, SAMPLE_RATE, 0, n, peak, prosody.HOP_S),
+           "praat": lambda: prosody._praat_f0(audio, SAMPLE_RATE, 0, n, None, prosody.HOP_S)}
     times: dict[str, list[float]] = {k: [] for k in fns}
     for fn in fns.values():
         fn()  # warm-up

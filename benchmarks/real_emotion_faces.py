@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shlex
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,9 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from interleaved import speed_meta  # noqa: E402  (benchmarks/: the date, machine and load of a run)
 from emodiffusion import fileio  # noqa: E402
 from emodiffusion.blendshapes import MODEL_51  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT  # noqa: E402
@@ -69,14 +69,16 @@ def main(argv=None) -> int:
     command = "python benchmarks/real_emotion_faces.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     reader = "no reader" if pipe.reader is None else (f"its reader ({pipe.reader.cfg.pitch} pitch, "
                                                       f"{pipe.reader.cfg.track_hop_s * 1000:g} ms track)")
-    head = (f"`{command}` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC} ({platform.processor() or platform.machine()}, "
-            f"{os.cpu_count()} cores, one thread; load average {os.getloadavg()[0]:.2f} at the start), "
-            f"{_shown(a.checkpoint)} and {reader}, temperature {a.temperature:g}.")
+    meta = speed_meta(1, os.getloadavg()[0], command=command, checkpoint=_shown(a.checkpoint), reader=reader,
+                      temperature=a.temperature)
+    head = (f"`{command}` on {meta['date']} ({meta['machine']}, one thread; load average "
+            f"{meta['load_average_1min']['before']:.2f} at the start), {meta['checkpoint']} and {reader}, "
+            f"temperature {a.temperature:g}.")
     lines = [head, "", "| --emotion | clip | heard | sad: browInnerUp | angry: browDown + eyeSquint "
              "| happy: eyeSquint + cheekSquint + mouthSmile |", "|---|---|---|---|---|---|"]
     print("\n".join(lines))
     counts: list[str] = []
-    result = {"command": command, "checkpoint": str(a.checkpoint), "temperature": a.temperature, "settings": {}}
+    result = {**meta, "settings": {}}
     for emotion in a.emotions.split(","):
         sig = {}
         for clip in CLIPS:

@@ -302,3 +302,20 @@ def test_each_windows_features_are_those_of_its_own_stretch_of_track():
             st = 12 * np.log2(tr.f0[a:b][voiced] / 100.0)
             slope = np.polyfit(np.flatnonzero(voiced) * hop, st, 1)[0]
             assert row[prosody.FEATURE_NAMES.index("f0_slope")] == pytest.approx(slope, rel=1e-9, abs=1e-9)
+
+
+def test_a_reference_clip_is_tracked_as_the_reader_tracks(monkeypatch):
+    """read_track with a reference: the neutral clip's levels come from a track with the reader's
+    own pitch tracker and step (else its levels would be on another scale), and they move the
+    normalised reading."""
+    from emodiffusion.models.emotion_reader import read_track
+
+    torch.manual_seed(0)
+    reader = EmotionReader(ReaderConfig(mode="normalised", track_hop_s=0.02))
+    take, ref = voice(240.0, seconds=3.0), voice(120.0, seconds=3.0, seed=1)
+    steps, tracked = [], prosody.track
+    monkeypatch.setattr(prosody, "track", lambda *a, **k: steps.append((k.get("hop_s"), k.get("pitch"))) or tracked(*a, **k))
+    alone = read_track(reader, take, SR)
+    with_ref = read_track(reader, take, SR, reference=ref)
+    assert steps == [(0.02, "autocorrelation")] * 3
+    assert not np.allclose(alone.probabilities, with_ref.probabilities)

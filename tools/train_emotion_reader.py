@@ -11,8 +11,8 @@ emotion's cue profile (emodiffusion/data/world_prosody.py); LJ001-0025..0032 are
 training track with its F0 moved by a random offset per take in -ST..ST semitones (seeded):
 speakers differ in F0 level more than emotions do, so the classifier is shown the same emotion
 at other voice heights.
-``--track-hop S``: the prosody tracks' step (10 ms unless given; the reader records it): a
-coarser step reads faster (docs/model.md, "The track step").
+``--track-hop S``: the prosody tracks' step (ReaderConfig's, 20 ms, unless given; the reader
+records it; 10 ms before 2026-12-24): docs/model.md, "The track step".
 Measured: clip accuracy on the synthetic test split (held-out and seen voices, per language),
 on the held-out WORLD clips, and on the real emotional clips in ../shared/data/real/emotional-speech
 (evaluation only; never trained on) as counts: top-1 of the five with a class, arousal of the
@@ -213,7 +213,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--mode", default="normalised", choices=prosody.MODES)
     ap.add_argument("--pitch", default="autocorrelation", choices=prosody.PITCH_TRACKERS,
                     help="the F0 tracker (prosody.PITCH_TRACKERS; praat needs praat-parselmouth)")
-    ap.add_argument("--track-hop", type=float, default=prosody.HOP_S,
+    ap.add_argument("--track-hop", type=float, default=ReaderConfig.track_hop_s,
                     help="seconds between track frames (the reader records it; 0.01 for the readers before 2026-12-24)")
     ap.add_argument("--world-lj", action="store_true", help="add WORLD renditions of the LJ Speech clips")
     ap.add_argument("--no-synth", action="store_true", help="train on the WORLD clips only")

@@ -31,7 +31,7 @@ RATE = 16000                 # Hz the tracker works at. Not lower: at 8 kHz a fr
                              # period (14.5 samples) is read an octave low
 PERIODS = 3.0                # window length in periods of the pitch floor (Praat's)
 CANDIDATES = 4               # voiced candidates kept per frame
-FRAME_CHUNK = 1000           # frames whose spectra are taken at once (10 s; a 2-min block at once is ~200 MB)
+FRAME_CHUNK = 1000           # frames whose spectra are taken at once (10 s at a 10 ms step; a 2-min block at once is ~200 MB)
 SILENCE_THRESHOLD = 0.03     # frame peak / sound peak below this: silent (Praat's defaults below)
 VOICING_THRESHOLD = 0.45
 OCTAVE_COST = 0.01           # per octave above the floor: the higher of two equal candidates wins
@@ -135,9 +135,9 @@ def _autocorrelation(x: np.ndarray, starts: np.ndarray, n: int, floor: float, qu
 
 def _rows(x: np.ndarray, width: int, starts: np.ndarray) -> np.ndarray:
     """x[s:s + width] for each s of ``starts`` as rows [len(starts), width]: a strided view when the
-    starts are evenly spaced and increasing, else a copy."""
+    starts are evenly spaced, increasing and inside x, else a gather (which refuses starts outside x)."""
     view = sliding_window_view(x, width)
-    if len(starts) > 1:
+    if len(starts) > 1 and 0 <= starts[0] and starts[-1] < len(view):
         step = int(starts[1] - starts[0])
         if step > 0 and bool(np.all(np.diff(starts) == step)):
             return view[int(starts[0])::step][:len(starts)]

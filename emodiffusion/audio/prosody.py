@@ -24,6 +24,7 @@ Three feature sets (``MODES``):
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +47,7 @@ PITCH_TRACKERS = ("autocorrelation", "praat")
 TRACK_BLOCK_S = 120.0        # longer audio is tracked in blocks of this length (flat memory)
 GRID_TOLERANCE_S = 1e-6     # Praat's frame times this close to a track time count as at it
 TRACK_MARGIN_S = 2.0         # audio each block's pitch tracker sees beyond the block, either side
-SPECTRUM_CHUNK = 1000        # track frames whose spectra are taken at once (10 s)
+SPECTRUM_CHUNK = 1000        # track frames whose spectra are taken at once (10 s at a 10 ms step)
 
 FEATURE_NAMES = (
     "f0_level",        # median F0 of the window's voiced frames (semitones; see MODES)
@@ -87,7 +88,7 @@ def _semitones(hz: np.ndarray) -> np.ndarray:
 
 def check_hop(hop_s, where: str = "hop_s") -> float:
     """A track step: 5 to 50 ms (a pitch frame is 50 ms) and a whole number of samples at 16 kHz."""
-    ok = (isinstance(hop_s, (int, float)) and not isinstance(hop_s, bool) and 0.005 <= hop_s <= 0.05
+    ok = (isinstance(hop_s, numbers.Real) and not isinstance(hop_s, bool) and 0.005 <= hop_s <= 0.05
           and abs(hop_s * SAMPLE_RATE - round(hop_s * SAMPLE_RATE)) < 1e-6)
     if not ok:
         raise ValueError(f"{where}: the track step must be 0.005 to 0.05 s and a whole number of samples "
@@ -202,7 +203,7 @@ def _praat_f0(audio: np.ndarray, sample_rate: int, a: int, b: int, peak: float |
     return hz[near].astype(np.float64) if len(xs) else np.zeros(b - a)
 
 
-def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, hop_s: float = HOP_S):
+def _spectral_frames(audio: np.ndarray, sample_rate: int, a: int, b: int, hop_s: float):
     """Energy and tilt of track frames [a, b): per frame, so any split gives the same values. Kept
     to SPECTRUM_CHUNK frames at a time: a whole 120-s block's frames and spectra are hundreds of MB
     (10 min of audio: 601 MB peak against 463 MB, docs/inference.md "Long audio")."""
@@ -251,7 +252,8 @@ class SpeakerStats:
 
 
 def _smooth_frames(hop_s: float) -> int:
-    """PEAK_SMOOTH_S in frames of the track, odd and at least 3 (5 at 10 ms)."""
+    """PEAK_SMOOTH_S in frames of the track, odd and at least 3: 5 at 10 ms, 3 (60 ms) at 20 ms;
+    from 15 ms up the 3-frame floor makes it longer than PEAK_SMOOTH_S."""
     return max(3, int(round(PEAK_SMOOTH_S / hop_s)) | 1)
 
 

@@ -38,7 +38,7 @@ class ReaderConfig:
     hidden: int = 32
     smooth_windows: int = 3    # moving average over this many windows (odd; 1 = none)
     pitch: str = "autocorrelation"  # prosody.PITCH_TRACKERS (readers saved without it used "praat")
-    track_hop_s: float = prosody.HOP_S  # the tracks' step (readers saved without it used 10 ms)
+    track_hop_s: float = 0.02  # the tracks' step (docs/model.md, "The track step"; readers saved without it used 10 ms)
 
     def validate(self, where: str = "ReaderConfig") -> None:
         if self.mode not in prosody.MODES:
@@ -62,11 +62,10 @@ def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
     return wins, x.astype(np.float32)
 
 
-def reference_stats(audio: np.ndarray, sample_rate: int, where: str = "reference", *,
-                    pitch: str = "autocorrelation", hop_s: float = prosody.HOP_S) -> prosody.SpeakerStats:
-    """A neutral clip of the same voice -> the levels the normalised features are taken against
-    (``pitch``, ``hop_s``: the reader's tracker and step, so the levels are on the reader's scale)."""
-    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate, pitch=pitch, hop_s=hop_s), where)
+def reference_stats(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig, where: str = "reference") -> prosody.SpeakerStats:
+    """A neutral clip of the same voice -> the levels the normalised features are taken against,
+    tracked as the reader ``cfg`` tracks (its pitch tracker and step), so they are on its scale."""
+    return prosody.SpeakerStats.of(prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s), where)
 
 
 def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: int, *, reference=None,
@@ -75,8 +74,7 @@ def read_track(reader: "EmotionReader | None", audio: np.ndarray, sample_rate: i
     rate); None without a reader or without voiced speech to read."""
     if reader is None:
         return None
-    ref = None if reference is None else reference_stats(reference, sample_rate, where=f"{where}: reference",
-                                                            pitch=reader.cfg.pitch, hop_s=reader.cfg.track_hop_s)
+    ref = None if reference is None else reference_stats(reference, sample_rate, reader.cfg, where=f"{where}: reference")
     try:
         return reader.read(audio, sample_rate, reference=ref, where=where)
     except prosody.ProsodyError:
@@ -142,9 +140,10 @@ class EmotionReader(nn.Module):
         config = meta.get("config")
         if not isinstance(config, dict):
             raise CheckpointError(f"{path}: field 'config' must be an object of ReaderConfig's fields, got {config!r}")
-        # readers saved before the numpy tracker have no "pitch" key: they were trained on Praat's
+        # readers saved before the numpy tracker have no "pitch" key: they were trained on Praat's;
+        # those saved before the track step became a setting have no "track_hop_s": 10 ms
         try:
-            cfg = ReaderConfig(**{"pitch": "praat", **config})
+            cfg = ReaderConfig(**{"pitch": "praat", "track_hop_s": prosody.HOP_S, **config})
             cfg.validate(f"{path}: config")
         except (TypeError, ValueError) as exc:
             raise CheckpointError(f"{path}: field 'config' does not fit ReaderConfig ({exc})") from None
