@@ -1,7 +1,7 @@
 """Quality against sampling steps and time: DDIM 50 down to 1 step and DPM-Solver++(2M) 20 down to 2.
 
     nice -n 10 .venv/bin/python benchmarks/sampler_quality.py --corpus ../synth2000 [--limit 60] [--seeds 3]
-        [--threads 1] [--settings ddim:50,dpmpp:5,...] [--out benchmarks/results/sampler_quality]
+        [--threads 1] [--settings ddim:50,dpmpp:5,...] [--distilled FOLDER] [--out benchmarks/results/sampler_quality]
 
 For each setting: the pipeline's errors from audio alone on the test split (eval_checkpoint's
 region_errors: mouth FBE, upper FBE, EBE, FDD; mean and 95 % interval over seeds) and the time
@@ -13,6 +13,9 @@ FBE, upper FBE, EBE and FDD lie inside DDIM 50's 95 % seed interval (or below it
 generative model; FDD catches one that smooths the upper face's motion away. The default is the
 setting that holds with the fewest steps (every step costs one denoiser call per region, whatever
 the sampler; at equal steps the one listed first: measured times that close differ by noise).
+``--distilled FOLDER``: one more row, that pipeline folder (a student of tools/distill_one_step.py)
+at its own sampler and steps, held to the same gate against the checkpoint's DDIM 50 (it is not
+one of the checkpoint's settings, so the choice stays among those).
 """
 
 from __future__ import annotations
@@ -90,6 +93,7 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=3, help="timing runs per setting (median)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--settings", default=SETTINGS, help="SAMPLER:STEPS, comma-separated (DDIM 50 always added)")
+    p.add_argument("--distilled", type=Path, default=None, help="a distilled pipeline folder: one more row, at its own settings")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/sampler_quality"))
     a = p.parse_args(argv)
     try:
@@ -106,8 +110,8 @@ def main(argv=None) -> int:
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     signal = test_signal(10.0)
     t0 = time.perf_counter()
-    rows = {}
-    for sampler, steps in settings:
+
+    def evaluate(pipe, sampler: str, steps: int) -> dict:
         per_seed, per_seed_preds = [], []
         for seed in range(a.seeds):
             preds = [pipe.predict(au, g.shape[0], seed=seed, steps=steps, sampler=sampler) for au, g in zip(audios, gts)]
@@ -119,10 +123,16 @@ def main(argv=None) -> int:
             s0 = time.perf_counter()
             pipe(signal, 16000, steps=steps, sampler=sampler)
             times.append(time.perf_counter() - s0)
-        rows[f"{sampler} {steps}"] = {**{k: metrics.mean_interval([s[k] for s in per_seed]) for k in KEYS},
-                                      "seed_spread": seed_spread(per_seed_preds),
-                                      "seconds_per_10s": statistics.median(times), "load_average": os.getloadavg()[0]}
         print(f"{sampler} {steps}: done at {time.perf_counter() - t0:.0f} s", flush=True)
+        return {**{k: metrics.mean_interval([s[k] for s in per_seed]) for k in KEYS},
+                "seed_spread": seed_spread(per_seed_preds),
+                "seconds_per_10s": statistics.median(times), "load_average": os.getloadavg()[0]}
+
+    rows = {f"{sampler} {steps}": evaluate(pipe, sampler, steps) for sampler, steps in settings}
+    if a.distilled is not None:
+        student = EmoDiffusionPipeline.from_pretrained(a.distilled)
+        st = student.settings
+        rows[f"distilled {a.distilled.name}: {st.sampler} {st.steps}"] = evaluate(student, st.sampler, st.steps)
     ref = rows["%s %d" % REFERENCE]
     for row in rows.values():
         row["holds_quality"] = holds(row, ref)

@@ -1,0 +1,57 @@
+"""tools/distill_one_step.py's loss on a tiny random model: the student's one step is the
+sampler's one step, and training it moves one step toward the teacher's two."""
+
+import copy
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+
+import distill_one_step as distill  # noqa: E402
+from emodiffusion.models.config import (AdapterConfig, AudioEncoderConfig, DenoiserConfig, DiffusionConfig,  # noqa: E402
+                                        DualVAEConfig, ModelConfig, TransformerConfig, VAEConfig)
+from emodiffusion.models.emodiffusion import EmoDiffusion  # noqa: E402
+
+TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)
+
+
+def tiny(prediction):
+    torch.manual_seed(0)
+    cfg = ModelConfig(audio=AudioEncoderConfig(out_dim=16, n_mels=20, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0)),
+                      vae=DualVAEConfig(vae=VAEConfig(latent_dim=16, transformer=TINY)),
+                      denoiser=DenoiserConfig(transformer=TINY),
+                      adapter=AdapterConfig(d_model=16, transformer=TransformerConfig(layers=4, heads=2, ff_dim=16, dropout=0.0)),
+                      diffusion=DiffusionConfig(prediction=prediction))
+    return EmoDiffusion(cfg).eval()
+
+
+def test_the_students_one_step_is_the_samplers_one_step_and_training_closes_the_gap():
+    audio = torch.randn(4, 640 * 8) * 0.1
+    for prediction in ("epsilon", "sample"):
+        teacher = tiny(prediction)
+        student = copy.deepcopy(teacher)
+        with torch.no_grad():  # the teacher at one step against itself: the same z_0 but for rounding
+            same = distill.distil(teacher, student, audio, 1, torch.Generator().manual_seed(0))
+        assert float(same) < 1e-8, (prediction, float(same))
+    params = [p for name, p in student.named_parameters() if name.startswith("denoisers.")]
+    opt = torch.optim.Adam(params, lr=3e-3)
+    losses = []
+    for _ in range(30):  # one fixed batch and noise: the student must fit the teacher's two steps
+        loss = distill.distil(teacher, student, audio, 2, torch.Generator().manual_seed(1))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[0] > 1e-4 and losses[-1] < 0.5 * losses[0], losses[::10]
+
+
+def test_crops_are_windows_of_the_clips():
+    rng = np.random.default_rng(0)
+    clips = [np.arange(100, dtype=np.float32), np.arange(1000, 1040, dtype=np.float32)]
+    out = distill.crops(clips, 40, 50, rng).numpy()
+    assert out.shape == (50, 40)
+    assert all(np.array_equal(np.diff(row), np.ones(39)) for row in out)   # contiguous samples of one clip
+    assert any(row[0] >= 1000 for row in out) and any(row[0] < 100 for row in out)

@@ -1,0 +1,121 @@
+"""Distil a pipeline's two DDIM steps into one: progressive distillation, one halving (issue 14).
+
+    OMP_NUM_THREADS=1 python tools/distill_one_step.py --corpus /work/synth2000 --out FOLDER
+        [--checkpoint emodiffusion/weights/default] [--updates 2000] [--batch 32] [--lr 5e-5] [--seed 0]
+
+Teacher: the pipeline's denoisers at DDIM 2 (its shipped sampler and steps). Student: a copy of
+them, trained so that ONE DDIM step from z_T (its z_0 estimate at the one-step schedule's
+timestep) lands where the teacher's two steps land from the same z_T and audio (Salimans & Ho
+2022, "Progressive distillation", one halving; MSE in the normalised latent of each region).
+Plain DDIM 1 on the teacher returns its first z_0 estimate, the mean over the noise: the seeds'
+animations collapse toward one another (benchmarks/sampler_quality.py: seed spread 0.032 against
+DDIM 50's 0.057, and it fails the quality gate); the student keeps z_T's say in the result.
+Audio only (no emotion token: the default's condition). The training windows are random
+``window_frames`` crops of the corpus's train split (clips shorter than a window are left out and
+counted); the audio encoder, the VAE and the adapter stay the teacher's, frozen. Writes a
+pipeline folder: the student model, the teacher's settings with ``steps`` 1, its emotion reader.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from emodiffusion.data.corpus import Corpus  # noqa: E402
+from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
+from emodiffusion.pipeline_settings import PipelineSettings  # noqa: E402
+
+
+def crops(audios: list[np.ndarray], samples: int, batch: int, rng: np.random.Generator) -> torch.Tensor:
+    """[batch, samples]: a random window of a random clip each."""
+    out = np.empty((batch, samples), np.float32)
+    for row, k in zip(out, rng.integers(len(audios), size=batch)):
+        start = int(rng.integers(len(audios[k]) - samples + 1))
+        row[:] = audios[k][start:start + samples]
+    return torch.from_numpy(out)
+
+
+def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator: torch.Generator) -> torch.Tensor:
+    """The distillation loss of one batch: per region, the student's one-step z_0 against the
+    teacher's ``teacher_steps``-step z_0 from the same z_T."""
+    with torch.no_grad():
+        cond, mask = teacher.audio_encoder(audio)
+    schedule = teacher.schedule
+    t_one = torch.full((audio.shape[0],), schedule.ddim_timesteps(1)[0], dtype=torch.long)
+    v = teacher.cfg.vae.vae
+    shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
+    loss = cond.new_zeros(())
+    for part, den in teacher.denoisers.items():
+        with torch.no_grad():
+            prepared = den.prepare(cond, mask)
+            z_T = torch.randn(shape, generator=generator)
+            eps_fn = lambda z, t, den=den, prepared=prepared: schedule.output_to_eps(z, t, den.denoise(z, t, prepared))  # noqa: E731
+            target = schedule.sample("ddim", eps_fn, shape, steps=teacher_steps, generator=generator, z_T=z_T)
+        s = student.denoisers[part]
+        z0 = schedule.output_to_z0(z_T, t_one, s.denoise(z_T, t_one, s.prepare(cond, mask)))
+        loss = loss + torch.mean((z0 - target) ** 2)
+    return loss
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--corpus", type=Path, required=True)
+    p.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT, help="the teacher pipeline")
+    p.add_argument("--out", type=Path, required=True, help="the student's pipeline folder (new)")
+    p.add_argument("--updates", type=int, default=2000)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=5e-5)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    if a.out.exists():
+        p.error(f"--out {a.out}: exists; give a new folder")
+    torch.set_num_threads(1)
+    torch.manual_seed(a.seed)
+    pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
+    s = pipe.settings
+    if s.sampler != "ddim" or s.steps != 2:
+        raise SystemExit(f"{a.checkpoint}: the teacher samples with {s.sampler} {s.steps}; this recipe halves DDIM 2")
+    teacher = pipe.model.eval()
+    student = copy.deepcopy(teacher)
+    for name, prm in student.named_parameters():
+        prm.requires_grad_(name.startswith("denoisers."))
+    student.train()
+    corpus = Corpus(a.corpus)
+    samples = int(round(s.window_frames / pipe.fps * pipe.sample_rate))
+    audios = [corpus.load_audio(r) for r in corpus.split("train")]
+    short = sum(len(x) < samples for x in audios)
+    audios = [x for x in audios if len(x) >= samples]
+    print(f"{len(audios)} training clips ({short} shorter than a {samples}-sample window left out)", flush=True)
+    params = [prm for prm in student.parameters() if prm.requires_grad]
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=0.0)
+    rng, gen = np.random.default_rng(a.seed), torch.Generator().manual_seed(a.seed)
+    t0, running = time.time(), []
+    for update in range(1, a.updates + 1):
+        loss = distil(teacher, student, crops(audios, samples, a.batch, rng), s.steps, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        running.append(float(loss.detach()))
+        if update % 100 == 0 or update == a.updates:
+            print(f"update {update}: loss {np.mean(running):.4f} ({time.time() - t0:.0f} s)", flush=True)
+            running = []
+    student.eval()
+    trained_on = {**s.trained_on, "distilled": f"tools/distill_one_step.py --corpus {a.corpus} --checkpoint "
+                  f"{a.checkpoint} --updates {a.updates} --batch {a.batch} --lr {a.lr:g} --seed {a.seed}"}
+    settings = PipelineSettings(**{**s.__dict__, "steps": 1, "trained_on": trained_on})
+    EmoDiffusionPipeline(student, settings, reader=pipe.reader).save_pretrained(a.out)
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
