@@ -18,11 +18,11 @@ from emodiffusion.models.emodiffusion import EmoDiffusion  # noqa: E402
 TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)
 
 
-def tiny(prediction):
+def tiny(prediction):  # emotion conditioning on, as the shipped denoisers have it
     torch.manual_seed(0)
     cfg = ModelConfig(audio=AudioEncoderConfig(out_dim=16, n_mels=20, transformer=TransformerConfig(layers=1, heads=2, ff_dim=16, dropout=0.0)),
                       vae=DualVAEConfig(vae=VAEConfig(latent_dim=16, transformer=TINY)),
-                      denoiser=DenoiserConfig(transformer=TINY),
+                      denoiser=DenoiserConfig(transformer=TINY, emotion_conditioning=True),
                       adapter=AdapterConfig(d_model=16, transformer=TransformerConfig(layers=4, heads=2, ff_dim=16, dropout=0.0)),
                       diffusion=DiffusionConfig(prediction=prediction))
     return EmoDiffusion(cfg).eval()
@@ -35,7 +35,15 @@ def test_the_students_one_step_is_the_samplers_one_step_and_training_closes_the_
         student = copy.deepcopy(teacher)
         with torch.no_grad():  # the teacher at one step against itself: the same z_0 but for rounding
             same = distill.distil(teacher, student, audio, 1, torch.Generator().manual_seed(0))
-        assert float(same) < 1e-8, (prediction, float(same))
+            # steered, with guidance: some windows with an emotion, one with none (-1)
+            steered = distill.distil(teacher, student, audio, 1, torch.Generator().manual_seed(0),
+                                     emotion=torch.tensor([3, -1, 0, 8]), intensity=torch.tensor([1.0, 0.5, 0.3, 0.8]),
+                                     scale=3.0)
+            differs = distill.distil(teacher, student, audio, 2, torch.Generator().manual_seed(0),
+                                     emotion=torch.tensor([3, -1, 0, 8]), intensity=torch.tensor([1.0, 0.5, 0.3, 0.8]),
+                                     scale=3.0)
+        assert float(same) < 1e-8 and float(steered) < 1e-8, (prediction, float(same), float(steered))
+        assert float(differs) > 1e-4
     params = [p for name, p in student.named_parameters() if name.startswith("denoisers.")]
     opt = torch.optim.Adam(params, lr=3e-3)
     losses = []

@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 python tools/distill_one_step.py --corpus /work/synth2000 --out FOLDER
         [--checkpoint emodiffusion/weights/default] [--updates 2000] [--batch 32] [--lr 5e-5] [--seed 0]
+        [--emotion-share 0.5]
 
 Teacher: the pipeline's denoisers at DDIM 2 (its shipped sampler and steps). Student: a copy of
 them, trained so that ONE DDIM step from z_T (its z_0 estimate at the one-step schedule's
@@ -10,7 +11,10 @@ timestep) lands where the teacher's two steps land from the same z_T and audio (
 Plain DDIM 1 on the teacher returns its first z_0 estimate, the mean over the noise: the seeds'
 animations collapse toward one another (benchmarks/sampler_quality.py: seed spread 0.032 against
 DDIM 50's 0.057, and it fails the quality gate); the student keeps z_T's say in the result.
-Audio only (no emotion token: the default's condition). The training windows are random
+Audio only (no emotion token: the default's condition) unless ``--emotion-share`` gives the
+fraction of windows that get a random emotion and intensity (0.3-1): the teacher then steps with
+classifier-free guidance at the pipeline's guidance scale, and so does the student's one step
+(its conditional and unconditional passes both trained), as the pipeline steers. The training windows are random
 ``window_frames`` crops of the corpus's train split (clips shorter than a window are left out and
 counted); the audio encoder, the VAE and the adapter stay the teacher's, frozen. Writes a
 pipeline folder: the student model, the teacher's settings with ``steps`` 1, its emotion reader.
@@ -31,6 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emodiffusion.data.corpus import Corpus  # noqa: E402
+from emodiffusion.emotions import NUM_EMOTIONS  # noqa: E402
+from emodiffusion.models.emodiffusion import NULL_EMOTION  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 from emodiffusion.pipeline_settings import PipelineSettings  # noqa: E402
 
@@ -44,9 +50,11 @@ def crops(audios: list[np.ndarray], samples: int, batch: int, rng: np.random.Gen
     return torch.from_numpy(out)
 
 
-def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator: torch.Generator) -> torch.Tensor:
+def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator: torch.Generator, *,
+           emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
     """The distillation loss of one batch: per region, the student's one-step z_0 against the
-    teacher's ``teacher_steps``-step z_0 from the same z_T."""
+    teacher's ``teacher_steps``-step z_0 from the same z_T; ``emotion`` labels [B] (-1: none) and
+    ``intensity`` [B] step both with guidance at ``scale``."""
     with torch.no_grad():
         cond, mask = teacher.audio_encoder(audio)
     schedule = teacher.schedule
@@ -58,10 +66,11 @@ def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator:
         with torch.no_grad():
             prepared = den.prepare(cond, mask)
             z_T = torch.randn(shape, generator=generator)
-            eps_fn = lambda z, t, den=den, prepared=prepared: schedule.output_to_eps(z, t, den.denoise(z, t, prepared))  # noqa: E731
+            eps_fn = lambda z, t, den=den, prepared=prepared: schedule.output_to_eps(  # noqa: E731
+                z, t, den.guided(z, t, prepared, None, emotion, intensity, scale))
             target = schedule.sample("ddim", eps_fn, shape, steps=teacher_steps, generator=generator, z_T=z_T)
         s = student.denoisers[part]
-        z0 = schedule.output_to_z0(z_T, t_one, s.denoise(z_T, t_one, s.prepare(cond, mask)))
+        z0 = schedule.output_to_z0(z_T, t_one, s.guided(z_T, t_one, s.prepare(cond, mask), None, emotion, intensity, scale))
         loss = loss + torch.mean((z0 - target) ** 2)
     return loss
 
@@ -75,7 +84,10 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=5e-5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--emotion-share", type=float, default=0.0, help="fraction of windows with a random emotion (0..1)")
     a = p.parse_args(argv)
+    if not 0.0 <= a.emotion_share <= 1.0:
+        p.error(f"--emotion-share must be in 0..1, got {a.emotion_share}")
     if a.out.exists():
         p.error(f"--out {a.out}: exists; give a new folder")
     torch.set_num_threads(1)
@@ -99,8 +111,17 @@ def main(argv=None) -> int:
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=0.0)
     rng, gen = np.random.default_rng(a.seed), torch.Generator().manual_seed(a.seed)
     t0, running = time.time(), []
+    scale = teacher.cfg.diffusion.guidance_scale if s.guidance_scale is None else s.guidance_scale
+    steered = a.emotion_share > 0 and teacher.cfg.denoiser.emotion_conditioning
     for update in range(1, a.updates + 1):
-        loss = distil(teacher, student, crops(audios, samples, a.batch, rng), s.steps, gen)
+        emotion = intensity = None
+        if steered:
+            given = torch.from_numpy(rng.random(a.batch) < a.emotion_share)
+            labels = torch.from_numpy(rng.integers(NUM_EMOTIONS, size=a.batch))
+            emotion = torch.where(given, labels, torch.full_like(labels, NULL_EMOTION))
+            intensity = torch.from_numpy(rng.uniform(0.3, 1.0, a.batch).astype(np.float32))
+        loss = distil(teacher, student, crops(audios, samples, a.batch, rng), s.steps, gen, emotion=emotion,
+                      intensity=intensity, scale=scale)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -110,7 +131,8 @@ def main(argv=None) -> int:
             running = []
     student.eval()
     trained_on = {**s.trained_on, "distilled": f"tools/distill_one_step.py --corpus {a.corpus} --checkpoint "
-                  f"{a.checkpoint} --updates {a.updates} --batch {a.batch} --lr {a.lr:g} --seed {a.seed}"}
+                  f"{a.checkpoint} --updates {a.updates} --batch {a.batch} --lr {a.lr:g} --seed {a.seed} "
+                  f"--emotion-share {a.emotion_share:g}"}
     settings = PipelineSettings(**{**s.__dict__, "steps": 1, "trained_on": trained_on})
     EmoDiffusionPipeline(student, settings, reader=pipe.reader).save_pretrained(a.out)
     print(f"wrote {a.out}")
