@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -38,7 +39,6 @@ from emodiffusion.data.corpus import Corpus  # noqa: E402
 from emodiffusion.emotions import NUM_EMOTIONS  # noqa: E402
 from emodiffusion.models.emodiffusion import NULL_EMOTION  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
-from emodiffusion.pipeline_settings import PipelineSettings  # noqa: E402
 
 
 def crops(audios: list[np.ndarray], samples: int, batch: int, rng: np.random.Generator) -> torch.Tensor:
@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     trained_on = {**s.trained_on, "distilled": f"tools/distill_one_step.py --corpus {a.corpus} --checkpoint "
                   f"{a.checkpoint} --updates {a.updates} --batch {a.batch} --lr {a.lr:g} --seed {a.seed} "
                   f"--emotion-share {a.emotion_share:g}"}
-    settings = PipelineSettings(**{**s.__dict__, "steps": 1, "trained_on": trained_on})
+    settings = dataclasses.replace(s, steps=1, trained_on=trained_on)
     EmoDiffusionPipeline(student, settings, reader=pipe.reader).save_pretrained(a.out)
     print(f"wrote {a.out}")
     return 0

@@ -280,7 +280,7 @@ def run(a: argparse.Namespace) -> dict:
         per_lang[lg] = clip_accuracy(model, Xs[m], Ys[m], cs[m])[0]
     lj_acc = clip_accuracy(model, *[lj_val[i] for i in (0, 1, 3)])[0] if lj_val else float("nan")
     rows, top1, ar = real_counts(model)
-    return {"model": model, "cfg": cfg, "windows": len(X), "seconds": time.time() - t0, "held_out": acc_held,
+    return {"model": model, "windows": len(X), "seconds": time.time() - t0, "held_out": acc_held,
             "n_held_out": n_held, "seen": acc_seen, "n_seen": n_seen, "per_language": per_lang, "world_lj": lj_acc,
             "real": rows, "real_top1": top1, "real_arousal": ar}
 
