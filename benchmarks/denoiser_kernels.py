@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     m = pipe.model
     audio = test_signal(10.0)
     W = pipe.settings.window_frames
-    from emodiffusion.pipeline import plan_windows
+    from emodiffusion.windows import plan_windows
     windows = plan_windows(250, W, pipe.settings.overlap_frames)  # 10 s at 25 fps
     B = len(windows)
     chunk = torch.stack([torch.from_numpy(audio[w.start * 640:w.stop * 640].copy()) for w in windows])

@@ -30,7 +30,7 @@ from emodiffusion.data.corpus import Corpus
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.baselines.mean_face import MeanFaceBaseline
 from emodiffusion.pipeline import EmoDiffusionPipeline
-from emodiffusion.pipeline import join_windows, plan_windows
+from emodiffusion.windows import join_windows, plan_windows
 from fbe_floor import mean_faces
 
 

@@ -33,7 +33,7 @@ from emodiffusion.audio.loading import SAMPLE_RATE, load_audio  # noqa: E402
 from emodiffusion.blendshapes import DEFAULT_REGIONS, MODEL_51  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT  # noqa: E402
 from emodiffusion.pipeline import EmoDiffusionPipeline  # noqa: E402
-from emodiffusion.pipeline import plan_windows  # noqa: E402
+from emodiffusion.windows import plan_windows  # noqa: E402
 
 SPEECH = ROOT.parent / "shared" / "data" / "real" / "speech"
 CLIPS = {"LJ001-0003": SPEECH / "ljspeech" / "LJ001-0003.wav", "jfk": SPEECH / "misc" / "jfk.flac"}

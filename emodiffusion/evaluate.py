@@ -18,7 +18,7 @@ from torch import nn
 from emodiffusion import metrics as M
 from emodiffusion.blendshapes import MODEL_51
 from emodiffusion.data.corpus import ClipRecord, Corpus
-from emodiffusion.pipeline import join_windows, plan_windows
+from emodiffusion.windows import join_windows, plan_windows
 from emodiffusion.timing import default_overlap, samples_per_frame
 
 

@@ -7,13 +7,8 @@
          mouth brought to rest in silence (``silence_gate``)
       -> resampled to the requested fps -> Animation (values [T, 51], fps)
 
-Frames are on the model's own grid (``model.audio.fps``, 25 for the shipped one). Windows: the
-model is trained on windows of ``window`` frames; longer audio is cut into windows that overlap
-by ``overlap`` frames, the last aligned to the end so no window is shorter than the others. In
-each overlap the earlier window fades out and the later fades in with weights
-w(i) = (1 - cos(pi (i + 1) / (overlap + 1))) / 2, so the change across a join frame is bounded
-by the larger of the two windows' own frame-to-frame changes plus |a - b| * max_i (w(i+1) - w(i)),
-which for a 25-frame overlap is at most 6.3 % of the difference between the two windows there.
+Frames are on the model's own grid (``model.audio.fps``, 25 for the shipped one). The windows,
+their overlap and the crossfade are in windows.py; the silence gate in silence.py.
 
 Hours of audio run in flat memory (no padded copy, windows joined as they come); files over a
 minute get a progress bar on stderr when it is a terminal.
@@ -28,7 +23,6 @@ window into Animation.emotion; with ``emotion="auto"`` or a blend it conditions 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,89 +37,14 @@ from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition
 from emodiffusion.pipeline_settings import (DEFAULT_CHECKPOINT, MODEL_STEM, PipelineSettings, pipeline_folder,  # noqa: F401
                                             read_settings, write_pipeline_folder)
 from emodiffusion.schedulers import SAMPLERS
+from emodiffusion.silence import silence_gate
+from emodiffusion.windows import WindowJoiner, plan_windows
 
 DEFAULT_MAX_DURATION = 600.0  # seconds; longer audio needs an explicit --max-duration
 PROGRESS_MIN_SECONDS = 60.0   # a progress bar for files longer than this (on a terminal)
 
 
-# -- windows ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Window:
-    start: int
-    stop: int
-
-    @property
-    def length(self) -> int:
-        return self.stop - self.start
-
-
-def plan_windows(frames: int, window: int, overlap: int) -> list[Window]:
-    """Windows covering [0, frames): equal length ``window`` (one shorter window if frames < window)."""
-    if frames <= 0:
-        raise ValueError(f"nothing to animate: {frames} frames")
-    if window <= 0 or not 0 <= overlap < window:
-        raise ValueError(f"need window > 0 and 0 <= overlap < window, got window={window}, overlap={overlap}")
-    if frames <= window:
-        return [Window(0, frames)]
-    hop = window - overlap
-    starts = list(range(0, frames - window, hop)) + [frames - window]
-    return [Window(s, s + window) for s in starts]
-
-
-def crossfade_weights(n: int) -> np.ndarray:
-    """Weights of the LATER window over an overlap of n frames (strictly between 0 and 1)."""
-    i = np.arange(n, dtype=np.float64)
-    return (1.0 - np.cos(np.pi * (i + 1) / (n + 1))) / 2.0
-
-
-def crossfade(earlier: np.ndarray, later: np.ndarray) -> np.ndarray:
-    """The overlap of two windows [n, C]: the earlier fades out while the later fades in (float64)."""
-    wt = crossfade_weights(len(earlier))[:, None]
-    return (1 - wt) * np.asarray(earlier, np.float64) + wt * np.asarray(later, np.float64)
-
-
-def join_windows(windows: list[Window], outputs: list[np.ndarray], frames: int) -> np.ndarray:
-    """Stitch per-window outputs [length, C] into one [frames, C] sequence (``WindowJoiner`` at once)."""
-    if len(windows) != len(outputs):
-        raise ValueError(f"{len(windows)} windows but {len(outputs)} outputs")
-    joiner = WindowJoiner(windows, frames, outputs[0].shape[1])
-    return np.concatenate([joiner.add(y) for y in outputs])
-
-
-class WindowJoiner:
-    """Windows joined one at a time, for audio of any length: frames are handed back as soon as no
-    later window can reach them (they lie before the next window's start), so only the pending
-    overlap is held (tests/test_long_audio.py checks it against a whole-sequence join)."""
-
-    def __init__(self, windows: list[Window], frames: int, channels: int):
-        self.windows, self.frames, self.channels = windows, frames, channels
-        self.index = 0        # the next window to add
-        self.done = 0         # frames [0, done) handed back
-        self.covered = 0      # frames [done, covered) pending in self.tail (float64)
-        self.tail = np.zeros((0, channels), dtype=np.float64)
-
-    def add(self, y: np.ndarray) -> np.ndarray:
-        """The next window's output [length, C] -> the frames that became final [k, C] (float32)."""
-        if self.index >= len(self.windows):
-            raise ValueError(f"all {len(self.windows)} windows were already added")
-        w = self.windows[self.index]
-        if y.shape != (w.length, self.channels):
-            raise ValueError(f"window {w}: output shape {y.shape}, expected {(w.length, self.channels)}")
-        buf = np.zeros((w.stop - self.done, self.channels), dtype=np.float64)
-        buf[: self.covered - self.done] = self.tail
-        n_overlap = max(0, self.covered - w.start)
-        a = w.start - self.done
-        if n_overlap:
-            buf[a:a + n_overlap] = crossfade(buf[a:a + n_overlap], y[:n_overlap])
-        buf[a + n_overlap:] = y[n_overlap:]
-        self.covered = w.stop
-        self.index += 1
-        final = self.windows[self.index].start if self.index < len(self.windows) else self.frames
-        k = final - self.done
-        self.tail, self.done = buf[k:], final
-        return buf[:k].astype(np.float32)
-
-
+# -- progress ---------------------------------------------------------------------------------------
 def progress_bar(iterable, *, seconds: float, enabled: bool | None = None, stream=None):
     """``iterable`` wrapped in a tqdm bar on stderr: by default only for audio longer than a minute
     and when stderr is a terminal (no bar lines in logs or pipes)."""
@@ -137,53 +56,6 @@ def progress_bar(iterable, *, seconds: float, enabled: bool | None = None, strea
     from tqdm import tqdm
 
     return tqdm(iterable, desc=f"animating {seconds / 60:.1f} min", unit="batch", file=stream, leave=False)
-
-
-# -- silence --------------------------------------------------------------------------------------
-def silence_gate(frames: np.ndarray, envelope: np.ndarray, mouth: list[int], *,
-                 floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2) -> np.ndarray:
-    """Bring the mouth to rest where the audio is silent.
-
-    A frame is silent when its RMS is below ``floor_db`` dBFS and ``relative_db`` below the clip's
-    loudest frame. Mouth channels move to 0 there, with a ``ramp``-frame linear fade on each side
-    so the jaw closes and opens without a jump. The upper face is left alone: people blink and
-    frown in silence too.
-    """
-    env = np.asarray(envelope, np.float64)
-    if env.shape[0] != frames.shape[0]:
-        raise ValueError(f"envelope has {env.shape[0]} frames, animation {frames.shape[0]}")
-    gain = silence_gain(env, floor_db=floor_db, relative_db=relative_db, ramp=ramp)
-    out = np.array(frames, dtype=np.float32, copy=True)
-    out[:, mouth] *= gain[:, None].astype(np.float32)
-    return out
-
-
-def silence_gain(envelope: np.ndarray, *, floor_db: float = -50.0, relative_db: float = -35.0, ramp: int = 2,
-                 peak_db=None) -> np.ndarray:
-    """The mouth gain 0..1 per frame of ``silence_gate``.
-
-    ``peak_db`` (a number or one per frame) replaces the loudest frame of ``envelope``: a stream
-    knows only the audio heard so far (emodiffusion.stream passes the running peak).
-    """
-    db = 20 * np.log10(np.maximum(np.asarray(envelope, np.float64), 1e-10))
-    peak = np.full_like(db, db.max(initial=-200.0)) if peak_db is None else np.broadcast_to(
-        np.asarray(peak_db, np.float64), db.shape)
-    silent = (db < floor_db) & np.where(peak > floor_db, db < peak + relative_db, True)
-    keep = (~silent).astype(np.float64)
-    if ramp > 0 and silent.any():
-        # distance (in frames) to the nearest non-silent frame, capped: a soft gain 0..1
-        idx = np.flatnonzero(keep > 0)
-        dist = _nearest(np.arange(len(keep)), idx).astype(np.float64) if idx.size else np.full(len(keep), ramp + 1.0)
-        return np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
-    return keep
-
-
-def _nearest(pos: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Distance from each position to the nearest index in sorted ``idx``."""
-    j = np.searchsorted(idx, pos)
-    left = idx[np.clip(j - 1, 0, len(idx) - 1)]
-    right = idx[np.clip(j, 0, len(idx) - 1)]
-    return np.minimum(np.abs(pos - left), np.abs(right - pos))
 
 
 # -- the pipeline -----------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ and keeps only a short segment near its end:
     segment k: frames [k * hop, (k + 1) * hop + overlap) of that window's output
 
 Consecutive segments share ``overlap`` frames, joined by the offline crossfade
-(pipeline.crossfade); the last ``right`` frames of each window are context only. Frame f is
+(windows.crossfade); the last ``right`` frames of each window are context only. Frame f is
 final once the window ending hop + overlap + right frames after it is computed, so the audio it
 depends on ends at most ``lookahead`` past the end of the frame (hop + overlap + right - 1 frames).
 
@@ -30,7 +30,9 @@ import numpy as np
 import torch
 
 from emodiffusion.blendshapes import NUM_CHANNELS
-from emodiffusion.pipeline import EmoDiffusionPipeline, crossfade, silence_gain
+from emodiffusion.pipeline import EmoDiffusionPipeline
+from emodiffusion.silence import silence_gain
+from emodiffusion.windows import crossfade
 from emodiffusion.timing import FPS as MODEL_FPS, SAMPLE_RATE, SAMPLES_PER_FRAME as HOP_SAMPLES
 DEFAULT_LOOKAHEAD_MS = 200.0
 DEFAULT_STREAM_STEPS = 2    # DDIM steps: one window per 120 ms of audio must fit in real time on a busy machine

@@ -1,7 +1,8 @@
 """The inference path stays short: the package modules whose code runs between reading the audio
 and returning the animation (one call of the shipped pipeline on a short file), counted with a
 profiler hook. Not counted: reading the file (audio/loading.py, where the path starts), the command
-line (cli/) and the file writers (export/), which run outside the call."""
+line (cli/) and the file writers (export/), which run outside the call. Eight: the six of the model's
+path plus windows.py and silence.py, split out of pipeline.py when it reached 400 lines."""
 
 import sys
 from pathlib import Path
@@ -15,7 +16,7 @@ from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
 
 PACKAGE = Path(emodiffusion.__file__).resolve().parent
 NOT_COUNTED = ("audio/loading.py",)
-MAX_MODULES = 6
+MAX_MODULES = 8
 
 
 def modules_run(fn) -> list[str]:
@@ -60,7 +61,7 @@ def _speech(tmp_path):
 
 
 @pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
-def test_the_shipped_pipeline_runs_in_at_most_six_modules(tmp_path):
+def test_the_shipped_pipeline_runs_in_at_most_eight_modules(tmp_path):
     pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
     ran = modules_run(lambda: pipe(_speech(tmp_path), steps=2, read_emotion=False))
     assert ran[0] == "pipeline.py" and "audio/loading.py" in ran

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from emodiffusion.models.audio_encoder import speech_envelope
-from emodiffusion.pipeline import WindowJoiner, crossfade, join_windows, plan_windows, progress_bar
+from emodiffusion.pipeline import progress_bar
+from emodiffusion.windows import WindowJoiner, crossfade, join_windows, plan_windows
 
 
 def whole_join(windows, outputs, frames):

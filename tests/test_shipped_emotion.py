@@ -7,7 +7,7 @@ import pytest
 
 from emodiffusion.blendshapes import DEFAULT_REGIONS, MODEL_51
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT
-from emodiffusion.pipeline import plan_windows
+from emodiffusion.windows import plan_windows
 
 REPO = Path(__file__).resolve().parents[1]
 LONG_CLIP = REPO.parent / "shared" / "data" / "real" / "speech" / "ljspeech" / "LJ001-0003.wav"

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from emodiffusion.pipeline import Window, crossfade_weights, join_windows, plan_windows, silence_gate
+from emodiffusion.silence import silence_gate
+from emodiffusion.windows import Window, crossfade_weights, join_windows, plan_windows
 
 
 def test_plan_covers_with_equal_windows():

@@ -2,7 +2,7 @@
 emotion mapping and the import options.
 
 A format module turns one file into a ``Capture`` (curves at their own times, names as found);
-``pipeline.py`` resamples it onto the 25 fps grid, pairs and aligns its audio and writes the
+``write_corpus.py`` resamples it onto the 25 fps grid, pairs and aligns its audio and writes the
 corpus.
 """
 
