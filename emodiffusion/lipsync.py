@@ -19,7 +19,7 @@ from scipy.stats import rankdata
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio
 from emodiffusion.blendshapes import channel_index
 from emodiffusion.phone_alignment import SILENCE_PHONE, Alignment, AlignmentCache
-from emodiffusion.models.audio_encoder import speech_envelope
+from emodiffusion.audio.features import speech_envelope
 from emodiffusion.timing import FPS as MODEL_FPS, samples_per_frame
 
 OPEN_VOWELS = ("AA", "AE", "AH", "AO", "AW", "AY")
@@ -124,7 +124,7 @@ def contrast_values(seq: np.ndarray, contrast: Contrast) -> np.ndarray:
 
 
 def frame_loudness(audio: np.ndarray, frames: int) -> np.ndarray:
-    """RMS loudness of the 80 ms centred on each frame's time k / fps (models.audio_encoder.speech_envelope)."""
+    """RMS loudness of the 80 ms centred on each frame's time k / fps (audio.features.speech_envelope)."""
     return speech_envelope(audio, samples_per_frame(SAMPLE_RATE, MODEL_FPS), frames=frames)
 
 

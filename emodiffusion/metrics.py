@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from emodiffusion.blendshapes import BROW_NAMES, DEFAULT_REGIONS, MODEL_51, FaceRegions, channel_index
-from emodiffusion.models.audio_encoder import speech_envelope  # the pipeline's silence envelope, scored here too
+from emodiffusion.audio.features import speech_envelope  # the pipeline's silence envelope, scored here too
 from emodiffusion.timing import FPS, SAMPLE_RATE, samples_per_frame
 
 Array = np.ndarray

@@ -30,7 +30,7 @@ import torch
 
 from emodiffusion.animation import Animation, resample_linear
 from emodiffusion.blendshapes import MODEL_51
-from emodiffusion.models.audio_encoder import speech_envelope
+from emodiffusion.audio.features import speech_envelope
 from emodiffusion.audio.loading import AudioError, check_samples, load_audio, resample, to_mono
 from emodiffusion.audio.phones import check_recogniser
 from emodiffusion.emotion_steering import NO_EMOTION, condition, given_condition, request_for, window_condition

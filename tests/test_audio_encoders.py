@@ -6,7 +6,7 @@ import torch
 
 from emodiffusion.audio.loading import prepare_audio
 from emodiffusion.models.audio_encoder import MelAudioEncoder, Wav2Vec2AudioEncoder, build_audio_encoder
-from emodiffusion.models.audio_encoder import LogMel, align_to_frames, mel_filterbank
+from emodiffusion.audio.features import LogMel, align_to_frames, mel_filterbank
 from emodiffusion.models.layers import MEL_STD_FLOOR
 from emodiffusion.models.config import AudioEncoderConfig, ConfigError, TransformerConfig
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from emodiffusion.models.audio_encoder import speech_envelope
+from emodiffusion.audio.features import speech_envelope
 from emodiffusion.pipeline import progress_bar
 from emodiffusion.windows import WindowJoiner, crossfade, join_windows, plan_windows
 
@@ -72,7 +72,7 @@ def test_envelope_equals_the_float64_copy_without_making_it():
 
 @pytest.mark.parametrize("hop, extra", [(640, 3), (16000 / 60, 0), (16000 / 30, -2)])
 def test_envelope_blocks_and_the_cut_windows_at_the_ends_equal_one_window_at_a_time(monkeypatch, hop, extra):
-    import emodiffusion.models.audio_encoder as enc
+    import emodiffusion.audio.features as enc
 
     audio = np.random.default_rng(1).standard_normal(16000 * 2 + 77).astype(np.float32) * 0.2
     frames = int(len(audio) / hop) + extra
