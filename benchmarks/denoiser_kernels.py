@@ -16,7 +16,8 @@ process, load average recorded):
   onnxruntime    the denoiser exported to ONNX, run by ONNX Runtime (--onnx; needs onnx, onnxruntime)
   prefix_alone   the stack over the 6 prefix tokens only (not a model output): 1 minus its ratio is
                  the share of a step spent on the audio tokens
-  audio_only     a same-size denoiser with audio_attention "audio_only": one step with cached audio
+  audio_only     two same-size denoisers with audio_attention "audio_only": one step with cached audio,
+                 region after region, and both regions in one pass (audio_cache.RegionPair)
                  (needs a retrain, so random weights: speed only)
 and the max abs difference of each variant's output from the default; for bf16 also the
 whole pipeline's max abs blendshape difference (DPM-Solver++ 10 steps, 10 s).
@@ -140,8 +141,9 @@ def main(argv=None) -> int:
             variants["onnxruntime"] = onnx_variant(dens, z, t, prepared, notes)
         except Exception as exc:
             notes["onnx_error"] = f"{type(exc).__name__}: {str(exc)[:300]}"
-    cached = audio_only_variant(dens[0], cond, mask, z[0], t)
+    cached, paired = audio_only_variant(dens[0], cond, mask, z[0], t)
     variants["audio_only (random weights, cached)"] = cached
+    variants["audio_only, both regions in one pass (RegionPair)"] = paired
     ref = default()
     diffs = {}
     for name, fn in variants.items():
@@ -177,12 +179,19 @@ class _Denoise(torch.nn.Module):
 
 
 def audio_only_variant(den: LatentDenoiser, cond, mask, z, t):
+    """Two random audio-only denoisers (the regions), cached: one region after the other, and both
+    in one pass (audio_cache.RegionPair, what EmoDiffusion.generate runs for such a model)."""
+    from emodiffusion.models.audio_cache import RegionPair
+
     cfg = copy.deepcopy(den.cfg)
     cfg.audio_attention = "audio_only"
     torch.manual_seed(0)
-    other = LatentDenoiser(den.latent_tokens, den.latent_dim, cond.shape[-1], cfg).eval()
-    prepared = other.prepare(cond, mask)
-    return lambda: torch.stack([other.denoise(z, t, prepared) for _ in range(2)])  # two regions
+    others = [LatentDenoiser(den.latent_tokens, den.latent_dim, cond.shape[-1], cfg).eval() for _ in range(2)]
+    prepared = [o.prepare(cond, mask) for o in others]
+    pair = RegionPair(others)
+    paired, zz = pair.prepare(prepared), torch.stack([z, z], dim=1)
+    return (lambda: torch.stack([o.denoise(z, t, pr) for o, pr in zip(others, prepared)]),
+            lambda: pair.denoise(zz, t, paired))
 
 
 def onnx_variant(dens, z, t, prepared, notes):

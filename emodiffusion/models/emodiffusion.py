@@ -142,14 +142,12 @@ class LatentDenoiser(nn.Module):
                 intensity: torch.Tensor | None = None) -> torch.Tensor:
         return self.denoise(z_t, t, self.prepare(audio, audio_mask), emotion, intensity)
 
-    def denoise(self, z_t: torch.Tensor, t: torch.Tensor, audio: PreparedAudio,
-                emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None) -> torch.Tensor:
-        """The model output for z_t given audio from ``prepare``."""
+    def prefix_tokens(self, z_t: torch.Tensor, t: torch.Tensor, emotion: torch.Tensor | None = None,
+                      intensity: torch.Tensor | None = None) -> torch.Tensor:
+        """The tokens before the audio [B, num_prefix, d]: z, the timestep and the emotion, with positions."""
         B = z_t.shape[0]
         if z_t.shape[1:] != (self.latent_tokens, self.latent_dim):
             raise ValueError(f"z_t must be [batch, {self.latent_tokens}, {self.latent_dim}], got {list(z_t.shape)}")
-        if audio.tokens.shape[0] != B:
-            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.tokens.shape)}")
         prefix = [self.latent_proj(z_t), self.timestep(t)]
         if self.emotion is not None:
             if emotion is None:
@@ -157,7 +155,15 @@ class LatentDenoiser(nn.Module):
             prefix.append(self.emotion(emotion, intensity))
         elif emotion is not None and bool((emotion != NULL_EMOTION).any()):
             raise ValueError("this denoiser was built without emotion conditioning; pass emotion=None")
-        prefix = self.pos(torch.cat(prefix, dim=1))
+        return self.pos(torch.cat(prefix, dim=1))
+
+    def denoise(self, z_t: torch.Tensor, t: torch.Tensor, audio: PreparedAudio,
+                emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None) -> torch.Tensor:
+        """The model output for z_t given audio from ``prepare``."""
+        B = z_t.shape[0]
+        if audio.tokens.shape[0] != B:
+            raise ValueError(f"audio tokens must be [batch={B}, frames, dim], got {list(audio.tokens.shape)}")
+        prefix = self.prefix_tokens(z_t, t, emotion, intensity)
         audio_mask = audio.mask
         if audio.cache is not None:
             from emodiffusion.models.audio_cache import prefix_through_stack
@@ -194,15 +200,22 @@ class LatentDenoiser(nn.Module):
             audio = self.prepare(audio, audio_mask)
         if self.emotion is None or emotion is None or scale == 1.0:
             return self.denoise(z_t, t, audio, emotion, intensity)
-        if emotion.is_floating_point():  # soft weights cannot be batched with null labels
-            eps_cond = self.denoise(z_t, t, audio, emotion, intensity)
-            null = torch.full((emotion.shape[0],), NULL_EMOTION, dtype=torch.long, device=emotion.device)
-            return classifier_free_guidance(eps_cond, self.denoise(z_t, t, audio, null, intensity), scale)
-        null = torch.full_like(emotion, NULL_EMOTION)
-        both = self.denoise(torch.cat([z_t, z_t]), torch.cat([t, t]), audio.twice(), torch.cat([emotion, null]),
-                            None if intensity is None else torch.cat([intensity, intensity]))
-        eps_cond, eps_uncond = both.chunk(2)
-        return classifier_free_guidance(eps_cond, eps_uncond, scale)
+        return guided_output(self.denoise, z_t, t, audio, emotion, intensity, scale)
+
+
+def guided_output(denoise, z_t: torch.Tensor, t: torch.Tensor, audio, emotion: torch.Tensor,
+                  intensity: torch.Tensor | None, scale: float) -> torch.Tensor:
+    """Classifier-free guidance on the emotion with ``denoise(z_t, t, audio, emotion, intensity)``
+    (one denoiser, or both regions at once: audio_cache.RegionPair); batch first in every argument."""
+    if emotion.is_floating_point():  # soft weights cannot be batched with null labels
+        eps_cond = denoise(z_t, t, audio, emotion, intensity)
+        null = torch.full((emotion.shape[0],), NULL_EMOTION, dtype=torch.long, device=emotion.device)
+        return classifier_free_guidance(eps_cond, denoise(z_t, t, audio, null, intensity), scale)
+    null = torch.full_like(emotion, NULL_EMOTION)
+    both = denoise(torch.cat([z_t, z_t]), torch.cat([t, t]), audio.twice(), torch.cat([emotion, null]),
+                   None if intensity is None else torch.cat([intensity, intensity]))
+    eps_cond, eps_uncond = both.chunk(2)
+    return classifier_free_guidance(eps_cond, eps_uncond, scale)
 
 
 class LatentNormalizer(nn.Module):
@@ -285,29 +298,63 @@ class EmoDiffusion(nn.Module):
         if training:
             self.eval()
         try:
+            if temperature < 0:
+                raise ValueError(f"temperature must be >= 0, got {temperature}")
             cond, mask = self.audio_encoder(audio, lengths, num_frames, phones=phones)
             v = self.cfg.vae.vae
+            shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
             scale = self.cfg.diffusion.guidance_scale if guidance_scale is None else guidance_scale
-            latents = {}
-            for part, denoiser in self.denoisers.items():
-                prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
-
-                def eps_fn(z_t, t, denoiser=denoiser, prepared=prepared):
-                    out = denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale)
-                    return self.schedule.output_to_eps(z_t, t, out)
-                shape = (audio.shape[0], v.latent_tokens, v.latent_dim)
-                z_T = None
-                if temperature != 1.0:
-                    if temperature < 0:
-                        raise ValueError(f"temperature must be >= 0, got {temperature}")
-                    z_T = temperature * torch.randn(shape, generator=generator, device=audio.device, dtype=cond.dtype)
-                z = self.schedule.sample(sampler, eps_fn, shape, steps=steps, eta=eta, generator=generator,
-                                         device=audio.device, dtype=cond.dtype, z_T=z_T)
-                latents[part] = self.latent_norm[part].denormalize(z)
+            sample = dict(steps=steps, eta=eta, generator=generator, device=audio.device, dtype=cond.dtype)
+            conditions = (emotion, intensity, scale)
+            if self.cfg.denoiser.audio_attention == "audio_only" and (sampler == "dpmpp" or not (
+                    self.cfg.diffusion.eta if eta is None else eta)):  # no noise drawn between the steps
+                z = self._sample_regions_at_once(cond, mask, shape, sampler, temperature, conditions, sample)
+            else:
+                z = {part: self._sample_region(den, cond, mask, shape, sampler, temperature, conditions, sample)
+                     for part, den in self.denoisers.items()}
+            latents = {part: self.latent_norm[part].denormalize(z[part]) for part in self.denoisers}
             return self.vae.decode(latents, mask, cond), mask  # cond: the mouth decoder's audio, if it reads it
         finally:
             for m in training:
                 m.training = True
+
+
+    def _start(self, shape, temperature: float, sample: dict) -> torch.Tensor | None:
+        """z_T: None (the sampler draws N(0, I)) at temperature 1, else temperature * N(0, I)."""
+        if temperature == 1.0:
+            return None
+        return temperature * torch.randn(shape, generator=sample["generator"], device=sample["device"], dtype=sample["dtype"])
+
+    def _sample_region(self, denoiser, cond, mask, shape, sampler, temperature, conditions, sample) -> torch.Tensor:
+        prepared = denoiser.prepare(cond, mask)  # once per window, reused by every step
+        emotion, intensity, scale = conditions
+
+        def eps_fn(z_t, t):
+            return self.schedule.output_to_eps(z_t, t, denoiser.guided(z_t, t, prepared, None, emotion, intensity, scale))
+        return self.schedule.sample(sampler, eps_fn, shape, z_T=self._start(shape, temperature, sample), **sample)
+
+    def _sample_regions_at_once(self, cond, mask, shape, sampler, temperature, conditions, sample) -> dict:
+        """Every region in one sampling loop (audio_cache.RegionPair): the same starting noise, drawn
+        region after region as ``_sample_region`` draws it, and the same steps to float rounding."""
+        from emodiffusion.models.audio_cache import RegionPair  # only audio-only denoisers run it
+
+        parts = list(self.denoisers)
+        pair = RegionPair([self.denoisers[p] for p in parts])
+        paired = pair.prepare([self.denoisers[p].prepare(cond, mask) for p in parts])
+        emotion, intensity, scale = conditions
+        guide = self.denoisers[parts[0]].emotion is not None and emotion is not None and scale != 1.0
+
+        def eps_fn(z_t, t):
+            if guide:
+                out = guided_output(pair.denoise, z_t, t, paired, emotion, intensity, scale)
+            else:
+                out = pair.denoise(z_t, t, paired, emotion, intensity)
+            return self.schedule.output_to_eps(z_t, t, out)
+        starts = [torch.randn(shape, generator=sample["generator"], device=sample["device"], dtype=sample["dtype"])
+                  * (1.0 if temperature == 1.0 else temperature) for _ in parts]
+        both = (shape[0], len(parts), *shape[1:])
+        z = self.schedule.sample(sampler, eps_fn, both, z_T=torch.stack(starts, dim=1), **sample)
+        return {p: z[:, r] for r, p in enumerate(parts)}
 
 
 def upgrade_saved_config(config: dict) -> dict:

@@ -133,17 +133,23 @@ class _SkipStack(nn.Module):
             return None
         return kpm
 
-    def _run(self, x: torch.Tensor, step) -> torch.Tensor:
+    def _run(self, x: torch.Tensor, step, project=None, finish=None) -> torch.Tensor:
+        """``step(block, x)`` through the blocks in order; ``project(i, x, skip)`` and ``finish(x)``
+        replace the skip projections and the final norm (audio_cache.RegionPair runs stacked ones)."""
+        project = project or (lambda i, h, skip: self.skip_projections[i](torch.cat([h, skip], dim=-1)))
         skips = []
         for block in self.input_blocks:
             x = step(block, x)
             skips.append(x)
         if self.middle_block is not None:
             x = step(self.middle_block, x)
-        for block, proj in zip(self.output_blocks, self.skip_projections):
-            x = proj(torch.cat([x, skips.pop()], dim=-1))
-            x = step(block, x)
-        return self.norm(x)
+        for i, block in enumerate(self.output_blocks):
+            x = step(block, project(i, x, skips.pop()))
+        return (finish or self.norm)(x)
+
+    def blocks(self) -> list[nn.Module]:
+        """The transformer blocks in the order ``_run`` steps through them."""
+        return [*self.input_blocks, *([self.middle_block] if self.middle_block is not None else []), *self.output_blocks]
 
 
 class SkipTransformerEncoder(_SkipStack):
