@@ -108,7 +108,8 @@ def build_rows(audio: np.ndarray, checkpoint: Path, also: list[tuple[str, Path]]
         o = other.settings
         rows += [(f"{name} ({o.sampler} {o.steps})", lambda other=other: other(audio, 16000, seed=0)),
                  (f"{name} ({o.sampler} {o.steps}), without reading the emotion",
-                  lambda other=other: other(audio, 16000, seed=0, read_emotion=False))]
+                  lambda other=other: other(audio, 16000, seed=0, read_emotion=False)),
+                 (f"{name}, DDIM 50", lambda other=other: other(audio, 16000, seed=0, sampler="ddim", steps=50))]
     rows += [
         (f"EmoDiffusion, {s.sampler} {s.steps} under bf16 autocast (not exact)", lambda: bf16(pipe, audio)),
         (DDIM50_ROW, lambda: pipe(audio, 16000, seed=0, sampler="ddim", steps=50)),
