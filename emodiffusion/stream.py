@@ -37,7 +37,7 @@ from emodiffusion.timing import FPS as MODEL_FPS, SAMPLE_RATE, SAMPLES_PER_FRAME
 DEFAULT_LOOKAHEAD_MS = 200.0
 DEFAULT_STREAM_STEPS = 2    # DDIM steps: one window per 120 ms of audio must fit in real time on a busy machine
 DEFAULT_STREAM_SAMPLER = "ddim"  # what the streaming figures were measured with, whatever pipeline.json says
-GATE_RAMP = 2               # windowing.silence_gate's ramp: the gate of frame f looks 2 frames ahead
+GATE_RAMP = 2               # silence.silence_gate's ramp: the gate of frame f looks 2 frames ahead
 
 
 @dataclass(frozen=True)

@@ -70,7 +70,7 @@ def test_joint_attention_differs_and_config_is_checked():
 
 
 # -- both regions in one pass (RegionPair) -----------------------------------------------------------
-def _model(layers=3, emotion=True, **diffusion):
+def _model(layers=3, attention="audio_only", **diffusion):
     import json
     from pathlib import Path
 
@@ -79,7 +79,7 @@ def _model(layers=3, emotion=True, **diffusion):
 
     cfg = json.loads((Path(__file__).resolve().parents[1] / "configs" / "tiny-test.json").read_text())["model"]
     cfg["vae"]["vae"]["latent_tokens"] = 2
-    cfg["denoiser"].update(audio_attention="audio_only", emotion_conditioning=emotion)
+    cfg["denoiser"].update(audio_attention=attention, emotion_conditioning=True)
     cfg["denoiser"]["transformer"]["layers"] = layers
     cfg["diffusion"].update(diffusion)
     torch.manual_seed(0)
@@ -140,15 +140,21 @@ def test_generate_samples_the_regions_at_once_as_it_would_one_at_a_time(monkeypa
         assert not torch.allclose(at_once, model.generate(audio, generator=torch.Generator().manual_seed(4), **kw)[0])
 
 
-def test_noise_between_steps_keeps_the_regions_one_at_a_time(monkeypatch):
-    """DDIM with eta > 0 draws noise at every step, region after region: pairing would change the draws."""
+def test_noise_between_steps_or_joint_attention_keep_the_regions_one_at_a_time(monkeypatch):
+    """DDIM with eta > 0 (given, or the model's own) draws noise at every step, region after region:
+    pairing would change the draws. Joint attention has no cache to pair."""
     from emodiffusion.models.emodiffusion import EmoDiffusion
 
-    model = _model()
-
     def refuse(*a, **k):
-        raise AssertionError("paired although noise is drawn between steps")
+        raise AssertionError("paired")
     monkeypatch.setattr(EmoDiffusion, "_sample_regions_at_once", refuse)
-    model.generate(torch.randn(1, 8000) * 0.1, num_frames=10, steps=3, eta=1.0, generator=torch.Generator().manual_seed(0))
+    run = lambda model, **kw: model.generate(torch.randn(1, 8000) * 0.1, num_frames=10, steps=3,  # noqa: E731
+                                             generator=torch.Generator().manual_seed(0), **kw)
+    run(_model(), eta=1.0)
+    run(_model(eta=0.5))
+    for sampler in ("ddim", "dpmpp"):
+        run(_model(attention="joint"), sampler=sampler)
     with pytest.raises(AssertionError, match="paired"):
-        model.generate(torch.randn(1, 8000) * 0.1, num_frames=10, steps=3, generator=torch.Generator().manual_seed(0))
+        run(_model())
+    with pytest.raises(AssertionError, match="paired"):
+        run(_model(eta=0.5), eta=0.0)

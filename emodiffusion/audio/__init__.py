@@ -1,1 +1,3 @@
-"""Audio: loading and resampling (loading.py), features and encoders."""
+"""Audio: loading and resampling (loading.py), the model's features on the animation grid
+(features.py), prosody tracks for the emotion reader (prosody.py, pitch.py), the phone recogniser
+(phones.py), and training augmentation (augment.py, voice_shift.py). The encoders are in models/."""

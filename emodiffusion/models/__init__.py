@@ -2,7 +2,7 @@
 
 - ``config``        every setting (ModelConfig and one dataclass per component)
 - ``layers``        positional encodings, skip transformer encoder/decoder
-- ``audio_encoder`` log-mel features and the audio encoders (tau_theta)
+- ``audio_encoder`` the audio encoders (tau_theta) over emodiffusion.audio.features
 - ``vae``           MotionVAE, DualVAE
 - ``adapter``       EmotionAdapter (F_apt)
 - ``losses``        every training loss (L_lat, L_upper, the VAE's, the adapter's, the baselines')

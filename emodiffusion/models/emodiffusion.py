@@ -318,7 +318,6 @@ class EmoDiffusion(nn.Module):
             for m in training:
                 m.training = True
 
-
     def _start(self, shape, temperature: float, sample: dict) -> torch.Tensor | None:
         """z_T: None (the sampler draws N(0, I)) at temperature 1, else temperature * N(0, I)."""
         if temperature == 1.0:
@@ -351,7 +350,7 @@ class EmoDiffusion(nn.Module):
                 out = pair.denoise(z_t, t, paired, emotion, intensity)
             return self.schedule.output_to_eps(z_t, t, out)
         starts = [torch.randn(shape, generator=sample["generator"], device=sample["device"], dtype=sample["dtype"])
-                  * (1.0 if temperature == 1.0 else temperature) for _ in parts]
+                  * temperature for _ in parts]
         both = (shape[0], len(parts), *shape[1:])
         z = self.schedule.sample(sampler, eps_fn, both, z_T=torch.stack(starts, dim=1), **sample)
         return {p: z[:, r] for r, p in enumerate(parts)}
