@@ -116,7 +116,7 @@ def test_regions_at_once_equal_each_region_alone(layers, padded):
             assert torch.allclose(together, alone, atol=1e-5, rtol=1e-5), (together - alone).abs().max()
             for e in (emo, soft):
                 alone = torch.stack([d.guided(z[:, r], t, p, None, e, inten, 2.5) for r, (d, p) in enumerate(zip(dens, prepared))], 1)
-                together = guided_output(pair.denoise, z, t, paired, e, inten, 2.5)
+                together = guided_output(pair.denoise, z, t, paired, e, inten, 2.5, True)
                 assert torch.allclose(together, alone, atol=1e-5, rtol=1e-5), (together - alone).abs().max()
 
 

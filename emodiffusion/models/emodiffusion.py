@@ -198,15 +198,16 @@ class LatentDenoiser(nn.Module):
         ``audio``: raw audio tokens (with ``audio_mask``) or the result of ``prepare``."""
         if not isinstance(audio, PreparedAudio):
             audio = self.prepare(audio, audio_mask)
-        if self.emotion is None or emotion is None or scale == 1.0:
-            return self.denoise(z_t, t, audio, emotion, intensity)
-        return guided_output(self.denoise, z_t, t, audio, emotion, intensity, scale)
+        return guided_output(self.denoise, z_t, t, audio, emotion, intensity, scale, self.emotion is not None)
 
 
-def guided_output(denoise, z_t: torch.Tensor, t: torch.Tensor, audio, emotion: torch.Tensor,
-                  intensity: torch.Tensor | None, scale: float) -> torch.Tensor:
+def guided_output(denoise, z_t: torch.Tensor, t: torch.Tensor, audio, emotion: torch.Tensor | None,
+                  intensity: torch.Tensor | None, scale: float, conditioned: bool) -> torch.Tensor:
     """Classifier-free guidance on the emotion with ``denoise(z_t, t, audio, emotion, intensity)``
-    (one denoiser, or both regions at once: audio_cache.RegionPair); batch first in every argument."""
+    (one denoiser, or both regions at once: audio_cache.RegionPair); batch first in every argument.
+    A plain call where there is nothing to guide (no emotion module or label, or scale 1)."""
+    if not conditioned or emotion is None or scale == 1.0:
+        return denoise(z_t, t, audio, emotion, intensity)
     if emotion.is_floating_point():  # soft weights cannot be batched with null labels
         eps_cond = denoise(z_t, t, audio, emotion, intensity)
         null = torch.full((emotion.shape[0],), NULL_EMOTION, dtype=torch.long, device=emotion.device)
@@ -318,10 +319,8 @@ class EmoDiffusion(nn.Module):
             for m in training:
                 m.training = True
 
-    def _start(self, shape, temperature: float, sample: dict) -> torch.Tensor | None:
-        """z_T: None (the sampler draws N(0, I)) at temperature 1, else temperature * N(0, I)."""
-        if temperature == 1.0:
-            return None
+    def _start(self, shape, temperature: float, sample: dict) -> torch.Tensor:
+        """z_T = temperature * N(0, I), drawn as the samplers draw it (at temperature 1 the same values)."""
         return temperature * torch.randn(shape, generator=sample["generator"], device=sample["device"], dtype=sample["dtype"])
 
     def _sample_region(self, denoiser, cond, mask, shape, sampler, temperature, conditions, sample) -> torch.Tensor:
@@ -341,16 +340,12 @@ class EmoDiffusion(nn.Module):
         pair = RegionPair([self.denoisers[p] for p in parts])
         paired = pair.prepare([self.denoisers[p].prepare(cond, mask) for p in parts])
         emotion, intensity, scale = conditions
-        guide = self.denoisers[parts[0]].emotion is not None and emotion is not None and scale != 1.0
+        conditioned = self.denoisers[parts[0]].emotion is not None
 
         def eps_fn(z_t, t):
-            if guide:
-                out = guided_output(pair.denoise, z_t, t, paired, emotion, intensity, scale)
-            else:
-                out = pair.denoise(z_t, t, paired, emotion, intensity)
+            out = guided_output(pair.denoise, z_t, t, paired, emotion, intensity, scale, conditioned)
             return self.schedule.output_to_eps(z_t, t, out)
-        starts = [torch.randn(shape, generator=sample["generator"], device=sample["device"], dtype=sample["dtype"])
-                  * temperature for _ in parts]
+        starts = [self._start(shape, temperature, sample) for _ in parts]
         both = (shape[0], len(parts), *shape[1:])
         z = self.schedule.sample(sampler, eps_fn, both, z_T=torch.stack(starts, dim=1), **sample)
         return {p: z[:, r] for r, p in enumerate(parts)}
