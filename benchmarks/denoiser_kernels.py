@@ -37,7 +37,7 @@ import torch
 
 from emodiffusion import fileio
 from emodiffusion.models.audio_cache import prefix_through_stack
-from emodiffusion.models.emodiffusion import LatentDenoiser
+from emodiffusion.models.denoiser import LatentDenoiser
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
 from animate_speed import test_signal
 from interleaved import interleaved_times
@@ -174,7 +174,7 @@ class _Denoise(torch.nn.Module):
         self.d = d
 
     def forward(self, z, tokens):
-        from emodiffusion.models.emodiffusion import PreparedAudio
+        from emodiffusion.models.denoiser import PreparedAudio
         return self.d.denoise(z, torch.full((z.shape[0],), 500), PreparedAudio(tokens, None))
 
 

@@ -146,7 +146,7 @@ class EmoDiffusionPipeline:
         ``sampler``: "ddim" or "dpmpp" (default: the settings'). ``progress``: a bar on stderr
         (None: for audio over a minute when stderr is a terminal)."""
         sampler = self._sampler(sampler)
-        # nothing asked: no steering code runs (the audio-to-blendshape path stays nine modules)
+        # nothing asked: no steering code runs (the audio-to-blendshape path stays ten modules)
         request = NO_EMOTION if emotion is None and intensity is None else request_for(
             emotion, intensity, self.model.cfg.denoiser.emotion_conditioning)
         audio = self.load(source, sample_rate, max_duration=max_duration)

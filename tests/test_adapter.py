@@ -6,7 +6,7 @@ from emodiffusion.emotions import NUM_EMOTIONS
 from emodiffusion.models.adapter import EmotionAdapter
 from emodiffusion.models.losses import labelled_cross_entropy, upper_denoiser_loss
 from emodiffusion.models.config import AdapterConfig, DenoiserConfig, TransformerConfig, VAEConfig
-from emodiffusion.models.emodiffusion import LatentDenoiser
+from emodiffusion.models.denoiser import LatentDenoiser
 from emodiffusion.models.layers import freeze
 from emodiffusion.models.vae import MotionVAE
 

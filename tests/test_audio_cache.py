@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from emodiffusion.models.config import ConfigError, DenoiserConfig, TransformerConfig
-from emodiffusion.models.emodiffusion import LatentDenoiser
+from emodiffusion.models.denoiser import LatentDenoiser
 
 
 def make(layers=3, emotion=True):
@@ -90,7 +90,7 @@ def _model(layers=3, attention="audio_only", **diffusion):
 @pytest.mark.parametrize("padded", [False, True])
 def test_regions_at_once_equal_each_region_alone(layers, padded):
     from emodiffusion.models.audio_cache import RegionPair
-    from emodiffusion.models.emodiffusion import guided_output
+    from emodiffusion.models.denoiser import guided_output
 
     model = _model(layers)
     dens = list(model.denoisers.values())

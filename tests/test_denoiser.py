@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from emodiffusion.models.config import DenoiserConfig, TransformerConfig
-from emodiffusion.models.emodiffusion import LatentDenoiser
+from emodiffusion.models.denoiser import LatentDenoiser
 
 
 TINY = TransformerConfig(layers=3, heads=2, ff_dim=32, dropout=0.0)

@@ -13,7 +13,7 @@ from emodiffusion.animation import EmotionTrack
 from emodiffusion.emotion_steering import EmotionOptionError, condition, parse_emotion
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.config import ModelConfig
-from emodiffusion.models.emodiffusion import EmotionEmbedding
+from emodiffusion.models.denoiser import EmotionEmbedding
 from emodiffusion.models.emotion_reader import EmotionReader
 from emodiffusion.models.emodiffusion import EmoDiffusion
 from emodiffusion.pipeline import EmoDiffusionPipeline, PipelineSettings

@@ -1,9 +1,10 @@
 """The inference path stays short: the package modules whose code runs between reading the audio
 and returning the animation (one call of the shipped pipeline on a short file), counted with a
 profiler hook. Not counted: reading the file (audio/loading.py, where the path starts), the command
-line (cli/) and the file writers (export/), which run outside the call. Nine: the six of the model's
-path plus windows.py and silence.py, split out of pipeline.py, and audio/features.py, split out of
-models/audio_encoder.py, when each reached 400 lines (one job per file)."""
+line (cli/) and the file writers (export/), which run outside the call. Ten: the six of the model's
+path plus windows.py and silence.py, split out of pipeline.py, audio/features.py, split out of
+models/audio_encoder.py, and models/denoiser.py, split out of models/emodiffusion.py, when each
+neared 400 lines (one job per file)."""
 
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline
 
 PACKAGE = Path(emodiffusion.__file__).resolve().parent
 NOT_COUNTED = ("audio/loading.py",)
-MAX_MODULES = 9
+MAX_MODULES = 10
 
 
 def modules_run(fn) -> list[str]:
@@ -62,7 +63,7 @@ def _speech(tmp_path):
 
 
 @pytest.mark.skipif(not (DEFAULT_CHECKPOINT / "emodiffusion.safetensors").exists(), reason="no shipped checkpoint")
-def test_the_shipped_pipeline_runs_in_at_most_nine_modules(tmp_path):
+def test_the_shipped_pipeline_runs_in_at_most_ten_modules(tmp_path):
     pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
     ran = modules_run(lambda: pipe(_speech(tmp_path), steps=2, read_emotion=False))
     assert ran[0] == "pipeline.py" and "audio/loading.py" in ran

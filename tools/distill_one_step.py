@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from emodiffusion.data.corpus import Corpus  # noqa: E402
 from emodiffusion.emotions import NUM_EMOTIONS  # noqa: E402
-from emodiffusion.models.emodiffusion import NULL_EMOTION  # noqa: E402
+from emodiffusion.models.denoiser import NULL_EMOTION  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
 
 

@@ -6,7 +6,8 @@
 - ``vae``           MotionVAE, DualVAE
 - ``adapter``       EmotionAdapter (F_apt)
 - ``losses``        every training loss (L_lat, L_upper, the VAE's, the adapter's, the baselines')
-- ``emodiffusion``  EmoDiffusion, the whole model with ``generate``, and its LatentDenoiser
+- ``denoiser``      LatentDenoiser (epsilon_theta, one per face region) and classifier-free guidance
+- ``emodiffusion``  EmoDiffusion, the whole model with ``generate``
 - ``evaluator``     the separate emotion classifier that judges results
 - ``baselines/``    the comparison models
 """
