@@ -66,6 +66,34 @@ def test_emotion_conditioning_null_and_guidance():
         den(z, t, audio, None, torch.tensor([9, 0]))
 
 
+def test_guidance_runs_one_plain_call_when_there_is_nothing_to_guide():
+    """guided_output decides alone when guidance would only double the work: no emotion module,
+    no label, or scale 1 give one call with the arguments as passed; a label at scale != 1 one
+    call on the doubled batch (conditional, then null); soft weights two calls (cond, then null)."""
+    from emodiffusion.models.denoiser import PreparedAudio, guided_output
+
+    calls = []
+
+    def denoise(z, t, audio, emotion, intensity):
+        calls.append((z.shape[0], audio.tokens.shape[0], None if emotion is None else emotion.tolist()))
+        return z * 2.0
+
+    z, t = torch.randn(2, 1, 16), torch.tensor([5, 5])
+    audio = PreparedAudio(torch.randn(2, 3, 16), None)
+    label, level = torch.tensor([4, 1]), torch.ones(2)
+    for conditioned, emotion, scale in ((False, label, 3.0), (True, None, 3.0), (True, label, 1.0)):
+        calls.clear()
+        out = guided_output(denoise, z, t, audio, emotion, level, scale, conditioned)
+        assert torch.equal(out, z * 2.0)
+        assert calls == [(2, 2, None if emotion is None else [4, 1])], (conditioned, emotion, scale)
+    calls.clear()
+    guided_output(denoise, z, t, audio, label, level, 3.0, True)
+    assert calls == [(4, 4, [4, 1, -1, -1])]
+    calls.clear()
+    guided_output(denoise, z, t, audio, torch.full((2, 9), 1 / 9), level, 3.0, True)
+    assert [c[:2] for c in calls] == [(2, 2), (2, 2)] and calls[1][2] == [-1, -1]
+
+
 def test_condition_dropout():
     den = make(emotion=True, drop=0.5)
     labels = torch.full((4000,), 3)
