@@ -304,6 +304,60 @@ def test_each_windows_features_are_those_of_its_own_stretch_of_track():
             assert row[prosody.FEATURE_NAMES.index("f0_slope")] == pytest.approx(slope, rel=1e-9, abs=1e-9)
 
 
+def _one_window_at_a_time(tr, windows, mode, speaker, take):
+    """windows_features as a plain loop, one window's slices at a time (the reference)."""
+    hop, rel = tr.hop_s, mode != "absolute"
+    voiced_all = tr.f0 > 0
+    semis = 12.0 * np.log2(np.maximum(tr.f0, 1e-6) / 100.0)
+    speech_all = tr.energy > take.energy_max - prosody.SILENCE_DB
+    out = np.zeros((len(windows), prosody.NUM_FEATURES))
+    for row, (start, stop) in zip(out, windows):
+        a, b = int(start / hop), max(int(start / hop) + 1, int(round(stop / hop)))
+        en, tl, voiced, speech = tr.energy[a:b], tr.tilt[a:b], voiced_all[a:b], speech_all[a:b]
+        if voiced.sum() >= 3:
+            st = semis[a:b][voiced]
+            row[0] = np.median(st) - (speaker.f0_median if rel else 0.0)
+            row[1] = np.median(st) - take.f0_floor
+            row[2] = st.std()
+            row[3] = np.percentile(st, 90) - np.percentile(st, 10)
+            row[4] = np.polyfit(np.flatnonzero(voiced) * hop, st, 1)[0]
+            both = voiced[1:] & voiced[:-1]
+            row[5] = np.abs(np.diff(semis[a:b]))[both].mean() if both.any() else 0.0
+            row[7] = en[voiced].mean() - (speaker.energy_median if rel else 0.0)
+            row[9] = tl[voiced].mean() - (speaker.tilt_median if mode == "normalised" else 0.0)
+        elif mode == "absolute":
+            row[0] = speaker.f0_median
+        row[6] = voiced.mean()
+        row[8] = en[speech].std() if speech.sum() > 1 else 0.0
+        row[10] = prosody._count_peaks(en, width=prosody._smooth_frames(hop)) / max(speech.sum() * hop, 0.1)
+        row[11] = 1.0 - speech.mean()
+    return out
+
+
+def test_windows_features_equal_one_window_at_a_time():
+    """All windows at once (one gather, masked statistics) give what each window's own slices
+    give with numpy's median, percentile, std and polyfit: windows of unequal length, one past the
+    track's end, ones with fewer than 3 voiced frames, in every mode, with a reference speaker."""
+    rng = np.random.default_rng(3)
+    n, hop = 400, 0.02
+    f0 = np.where(rng.random(n) < 0.6, 120 * 2 ** (rng.normal(0, 0.3, n)), 0.0)
+    f0[100:160] = 0.0  # a pause: windows inside it have no voiced frame
+    f0[200:203] = 150.0
+    f0[196:200] = f0[203:207] = 0.0  # a window with exactly 3 voiced frames
+    energy = rng.normal(-30, 8, n)
+    energy[100:160] = -80.0
+    tr = prosody.ProsodyTrack(f0, energy, rng.normal(-10, 3, n), hop)
+    take = prosody.SpeakerStats.of(tr)
+    other = prosody.SpeakerStats(f0_median=3.0, f0_floor=-2.0, energy_median=-25.0, tilt_median=-8.0, energy_max=-5.0)
+    windows = (prosody.reader_windows(tr.duration, 2.0, 0.5) + [(2.2, 3.0), (3.9, 4.05), (3.93, 4.05), (7.5, 9.0),
+                                                               (0.0, 0.01), (3.0, 3.37)])
+    for mode in prosody.MODES:
+        for speaker in (None, other):
+            got = prosody.windows_features(tr, windows, mode=mode, speaker=speaker, take=take)
+            want = _one_window_at_a_time(tr, windows, mode, speaker or take, take)
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-9), (mode, speaker, np.argwhere(~np.isclose(got, want)))
+
+
 def test_a_reference_clip_is_tracked_as_the_reader_tracks(monkeypatch):
     """read_track with a reference: the neutral clip's levels come from a track with the reader's
     own pitch tracker and step (else its levels would be on another scale), and they move the

@@ -298,42 +298,84 @@ def windows_features(tr: ProsodyTrack, windows, *, mode: str = "normalised", spe
         raise ValueError(f"prosody mode must be one of {', '.join(MODES)}, got {mode!r}")
     take = take or SpeakerStats.of(tr)
     speaker = speaker or take
-    hop = tr.hop_s
+    hop, n = tr.hop_s, len(tr.f0)
     rel = mode != "absolute"
+    # every window's frames as a row of one [windows, longest] gather, ``valid`` where a frame is
+    # the window's own (windows differ by a frame of rounding, and one may reach past the track):
+    # a handful of array operations for all windows instead of a dozen per window
+    a = np.array([int(start / hop) for start, _ in windows], dtype=np.int64).reshape(-1)
+    b = np.maximum(a + 1, np.array([int(round(stop / hop)) for _, stop in windows], dtype=np.int64).reshape(-1))
+    length = np.maximum(0, np.minimum(b, n) - a)
+    span = np.arange(max(1, int(length.max(initial=0))))
+    valid = span < length[:, None]
+    idx = np.minimum(a[:, None] + span, max(n - 1, 0))
     voiced_all = tr.f0 > 0
     semis = _semitones(np.maximum(tr.f0, 1e-6))  # voiced F0 is >= the floor, so these are its semitones
-    change = np.abs(np.diff(semis))
-    both_voiced = voiced_all[1:] & voiced_all[:-1]
-    speech_all = tr.energy > take.energy_max - SILENCE_DB
-    width = _smooth_frames(hop)
+    voiced = voiced_all[idx] & valid
+    speech = (tr.energy > take.energy_max - SILENCE_DB)[idx] & valid
+    st, en, tl = semis[idx], tr.energy[idx], tr.tilt[idx]
+    count, talk = voiced.sum(1), speech.sum(1)
     out = np.zeros((len(windows), NUM_FEATURES))
-    for row, (start_s, stop_s) in zip(out, windows):
-        a, b = int(start_s / hop), max(int(start_s / hop) + 1, int(round(stop_s / hop)))
-        en, tl = tr.energy[a:b], tr.tilt[a:b]
-        voiced, speech = voiced_all[a:b], speech_all[a:b]
-        if voiced.sum() >= 3:
-            st = semis[a:b][voiced]
-            level = float(np.median(st))
-            row[0] = level - (speaker.f0_median if rel else 0.0)
-            row[1] = level - take.f0_floor
-            row[2] = st.std()
-            high, low = np.percentile(st, [90, 10])  # one sort for both
-            row[3] = high - low
-            t = np.flatnonzero(voiced) * hop
-            tc = t - t.mean()
-            span = float(tc @ tc)
-            row[4] = float(tc @ (st - st.mean())) / span if span > 0 else 0.0  # least-squares slope
-            d = change[a:b - 1][both_voiced[a:b - 1]]
-            row[5] = float(d.mean()) if d.size else 0.0
-            row[7] = en[voiced].mean() - (speaker.energy_median if rel else 0.0)
-            row[9] = tl[voiced].mean() - (speaker.tilt_median if mode == "normalised" else 0.0)
-        elif mode == "absolute":
-            row[0] = speaker.f0_median
-        row[6] = voiced.mean()
-        row[8] = en[speech].std() if speech.sum() > 1 else 0.0
-        row[10] = _count_peaks(en, width=width) / max(speech.sum() * hop, 0.1)
-        row[11] = 1.0 - speech.mean()
+    with np.errstate(divide="ignore", invalid="ignore"):  # rows without voiced frames are set below
+        level, high, low = _masked_quantiles(st, voiced, count)
+        m_st = _masked_mean(st, voiced, count)
+        t = span * hop
+        tc = np.where(voiced, t - _masked_mean(np.broadcast_to(t, st.shape), voiced, count)[:, None], 0.0)
+        spread = (tc * tc).sum(1)
+        # |F0 change| between adjacent frames of the window that are both voiced
+        both = voiced[:, 1:] & voiced[:, :-1]
+        change = np.abs(np.diff(st, axis=1))
+        pitched = np.stack([
+            level - (speaker.f0_median if rel else 0.0),
+            level - take.f0_floor,
+            np.sqrt(_masked_mean((st - m_st[:, None]) ** 2, voiced, count)),
+            high - low,
+            np.where(spread > 0, (tc * (st - m_st[:, None])).sum(1) / spread, 0.0),  # least-squares slope
+            np.where(both.any(1), _masked_mean(change, both, both.sum(1)), 0.0),
+        ], axis=1)
+        out[:, [0, 1, 2, 3, 4, 5]] = np.where((count >= 3)[:, None], pitched, 0.0)
+        out[:, 7] = np.where(count >= 3, _masked_mean(en, voiced, count) - (speaker.energy_median if rel else 0.0), 0.0)
+        out[:, 9] = np.where(count >= 3, _masked_mean(tl, voiced, count)
+                             - (speaker.tilt_median if mode == "normalised" else 0.0), 0.0)
+        m_en = _masked_mean(en, speech, talk)
+        out[:, 8] = np.where(talk > 1, np.sqrt(_masked_mean((en - m_en[:, None]) ** 2, speech, talk)), 0.0)
+        out[:, 6] = count / length
+        out[:, 11] = 1.0 - talk / length
+    if mode == "absolute":
+        out[count < 3, 0] = speaker.f0_median
+    width = _smooth_frames(hop)
+    for row, lo, k, spoken in zip(out, a.tolist(), length.tolist(), talk.tolist()):  # a few peaks per window
+        row[10] = _count_peaks(tr.energy[lo:lo + k], width=width) / max(spoken * hop, 0.1)
     return out
+
+
+def _masked_mean(x: np.ndarray, mask: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Per row, the mean of x where mask (count: mask's sum per row; NaN for an empty row)."""
+    return np.where(mask, x, 0.0).sum(1) / count
+
+
+def _masked_quantiles(x: np.ndarray, mask: np.ndarray, count: np.ndarray):
+    """Per row, the median and the 90th and 10th percentiles of x where mask, as np.median and
+    np.percentile's linear method give them (NaN-free garbage for rows of fewer than one value)."""
+    ordered = np.sort(np.where(mask, x, np.inf), axis=1)
+    last = np.maximum(count - 1, 0)
+    rows = np.arange(len(x))
+
+    def at(i):
+        return ordered[rows, np.clip(i, 0, last)]
+
+    half = count // 2
+    median = np.where(count % 2 == 1, at(half), (at(half - 1) + at(half)) / 2)
+
+    def percentile(q):  # numpy's "linear": the value at (count - 1) * q, between its neighbours
+        virtual = last * q
+        below = np.floor(virtual).astype(np.int64)
+        gamma = virtual - below
+        lo, hi = at(below), at(below + 1)
+        diff = hi - lo
+        return np.where(gamma >= 0.5, hi - diff * (1 - gamma), lo + diff * gamma)
+
+    return median, percentile(0.9), percentile(0.1)
 
 
 def reader_windows(duration_s: float, window_s: float, hop_s: float) -> list[tuple[float, float]]:
