@@ -1,13 +1,22 @@
 """Blinks per minute at temperature 1 and 0 (with and without the sampled blink track), and how far
 the shipped checkpoint's raw output leaves 0..1, on real speech (docs/exports.md, "Blinks and clamping").
 
-    python benchmarks/blinks_and_clamping.py [AUDIO ...]    (default: real clips in ../shared)
+    python benchmarks/blinks_and_clamping.py [AUDIO ...] [--out STEM]    (default: real clips in ../shared)
+
+The shipped pipeline at its own settings (pipeline.json's sampler and steps), seed 0, one torch
+thread. Writes STEM.md (the table, with the command, machine and load) and STEM.json (default
+benchmarks/results/blinks_and_clamping).
 """
 
 from __future__ import annotations
 
+import argparse
+import os
+import platform
+import shlex
 import sys
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -30,27 +39,32 @@ def closings(values: np.ndarray) -> int:
     return int(np.sum((eyes[1:] >= 0.5) & (eyes[:-1] < 0.5)))
 
 
-def main(paths: list[Path]) -> None:
+def main(argv=None) -> int:
+    from emodiffusion import fileio
     from emodiffusion.cli.animate import CLAMP_NOTE_BEYOND, DEFAULT_CHECKPOINT
     from emodiffusion.pipeline import EmoDiffusionPipeline
 
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("audio", nargs="*", type=Path, help="audio files (default: the real clips in ../shared)")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/blinks_and_clamping", help="results stem")
+    a = p.parse_args(argv)
+    paths = a.audio or DEFAULT
     torch.set_num_threads(1)
+    t_start, load_before = time.time(), os.getloadavg()[0]
     pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
     raw: list[np.ndarray] = []
     clip = np.clip
 
-    def spy(a, lo, hi, *args, **kw):   # the pipeline's clamp: keep what it was given
-        if lo == 0.0 and hi == 1.0 and getattr(a, "ndim", 0) == 2 and a.shape[1] == 51:
-            raw.append(np.array(a))
-        return clip(a, lo, hi, *args, **kw)
+    def spy(x, lo, hi, *args, **kw):   # the pipeline's clamp of [frames, 51] to 0..1: keep what it was given
+        if np.isscalar(lo) and np.isscalar(hi) and (lo, hi) == (0.0, 1.0) and getattr(x, "ndim", 0) == 2 and x.shape[1] == 51:
+            raw.append(np.array(x))
+        return clip(x, lo, hi, *args, **kw)
 
     np.clip = spy
     totals = {k: [0, 0.0] for k in ("T=1", "T=0", "T=0 sampled blinks")}
-    print(f"| clip | s | {' | '.join(f'blinks/min {k}' for k in totals)} | outside 0..1 | beyond 0.01 | "
-          f"beyond {CLAMP_NOTE_BEYOND:g} | max excess |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    rows, result = [], {"clips": {}}
     for path in paths:
-        cells, t0 = [], time.time()
+        cells, t0, clip_result = [], time.time(), {}
         for key, temperature, sampled in (("T=1", 1.0, False), ("T=0", 0.0, False), ("T=0 sampled blinks", 0.0, True)):
             raw.clear()
             anim = pipe(path, seed=0, temperature=temperature, sampled_blinks=sampled)
@@ -59,15 +73,37 @@ def main(paths: list[Path]) -> None:
             totals[key][0] += n
             totals[key][1] += minutes
             cells.append(f"{n / minutes:.1f}")
+            clip_result[f"blinks_per_min {key}"] = n / minutes
             if key == "T=1":
                 excess = np.maximum(-raw[0], raw[0] - 1.0)
                 seconds = anim.duration
-        out = [f"{np.mean(excess > 0):.1%}", f"{np.mean(excess > 0.01):.2%}",
-               f"{np.mean(excess > CLAMP_NOTE_BEYOND):.3%}", f"{excess.max():.3f}"]
-        print(f"| {path.name} | {seconds:.1f} | {' | '.join(cells)} | {' | '.join(out)} |", flush=True)
-        print(f"  ({time.time() - t0:.0f} s)", file=sys.stderr)
-    print("| all | | " + " | ".join(f"{n / m:.1f}" for n, m in totals.values()) + " | | | | |")
+        shares = [float(np.mean(excess > 0)), float(np.mean(excess > 0.01)), float(np.mean(excess > CLAMP_NOTE_BEYOND))]
+        clip_result.update(seconds=seconds, outside=shares[0], beyond_001=shares[1], beyond_note=shares[2],
+                           max_excess=float(excess.max()))
+        result["clips"][path.name] = clip_result
+        rows.append(f"| {path.name} | {seconds:.1f} | {' | '.join(cells)} | {shares[0]:.1%} | {shares[1]:.2%} | "
+                    f"{shares[2]:.3%} | {excess.max():.3f} |")
+        print(rows[-1], f"({time.time() - t0:.0f} s)", file=sys.stderr, flush=True)
+    rows.append("| all | | " + " | ".join(f"{n / m:.1f}" for n, m in totals.values()) + " | | | | |")
+    s = pipe.settings
+    command = ("python benchmarks/blinks_and_clamping.py " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
+    result.update(command=command, date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                  machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread",
+                  settings=f"{s.sampler} {s.steps} steps", load_average_1min={"before": load_before, "after": os.getloadavg()[0]},
+                  all={k: n / m for k, (n, m) in totals.items()})
+    md = "\n".join([
+        "# Blinks and clamping on real speech", "",
+        f"`{command}` on {result['date']} ({result['machine']}; the shipped pipeline at its settings, "
+        f"{result['settings']}, seed 0; 1-minute load average {load_before:.1f} before, "
+        f"{result['load_average_1min']['after']:.1f} after; {(time.time() - t_start) / 60:.1f} min). Blinks: the mean "
+        "eyelid crossing 0.5 upwards. \"outside 0..1\" and the rest: the raw values of the temperature-1 run.", "",
+        f"| clip | s | {' | '.join(f'blinks/min {k}' for k in totals)} | outside 0..1 | beyond 0.01 | "
+        f"beyond {CLAMP_NOTE_BEYOND:g} | max excess |",
+        "|---|---|---|---|---|---|---|---|---|", *rows, ""])
+    fileio.write_result_files(a.out, result, md)
+    print(md)
+    return 0
 
 
 if __name__ == "__main__":
-    main([Path(p) for p in sys.argv[1:]] or DEFAULT)
+    sys.exit(main())
