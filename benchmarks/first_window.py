@@ -1,7 +1,7 @@
 """Does the first generation window differ in kind from the others? (issue 13, the first-window problem)
 
     .venv/bin/python benchmarks/first_window.py [--checkpoint DIR] [--emotions sad,auto] [--guidance 1,2,3]
-        [--seeds 4] [--clips LJ001-0003,jfk,lj-long] [--shift] [--settings ddim:2,dpmpp:5]
+        [--seeds 4] [--clips LJ001-0003,jfk,lj-long] [--shift] [--settings ddim:2,dpmpp:5] [--out STEM]
 
 For real clips (../shared/data/real/speech: LJ001-0003, jfk.flac, and ``lj-long``, the 32 LJ Speech
 clips end to end, 3.5 min of one voice), each --emotion and
@@ -15,12 +15,18 @@ animation), where the blinks and gaze of one sample average out. ``--settings`` 
 settings (SAMPLER:STEPS; default: the pipeline's own).
 ``--shift`` also runs each clip with 2 s of its own later speech put in front, to tell a cause in
 the window's position (padding, the start) from one in the audio it holds.
+``--out STEM`` writes STEM.md (the table under the command, machine, load and time) and STEM.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
+import shlex
 import sys
+import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -72,8 +78,10 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", default="LJ001-0003,jfk")
     ap.add_argument("--shift", action="store_true")
     ap.add_argument("--settings", default=None, help="SAMPLER:STEPS, comma-separated (default: the pipeline's)")
+    ap.add_argument("--out", type=Path, default=None, help="results stem: STEM.md and STEM.json (default: print only)")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
+    t0, load_before = time.time(), os.getloadavg()[0]
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     settings = [None]
     if a.settings:
@@ -83,10 +91,11 @@ def main(argv=None) -> int:
             settings = parse_settings(a.settings, with_reference=False)
         except ValueError as e:
             ap.error(str(e))
-    print("| clip | sampler | --emotion | guidance | first window within later min-max (of seeds) | an ordinary window "
-          "(expected) | mean over seeds: first / later min-max | first window surprised (of seeds) "
-          "| browOuterUp first / later windows (mean over seeds) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    lines = ["| clip | sampler | --emotion | guidance | first window within later min-max (of seeds) | an ordinary window "
+             "(expected) | mean over seeds: first / later min-max | first window surprised (of seeds) "
+             "| browOuterUp first / later windows (mean over seeds) |", "|---|---|---|---|---|---|---|---|---|"]
+    print("\n".join(lines))
+    rows = []
     for clip in a.clips.split(","):
         audio = clip_audio(clip)
         variants = [(clip, audio)]
@@ -110,9 +119,30 @@ def main(argv=None) -> int:
                         n = len(uppers[0])
                         m = np.mean(uppers, axis=0)
                         inside = "yes" if m[1:].min() <= m[0] <= m[1:].max() else "**no**"
-                        print(f"| {name} | {label} | {emotion} | {g:g} | {within}/{a.seeds} | {a.seeds * (n - 2) / n:.1f}/{a.seeds} "
-                              f"| {inside}: {m[0]:.4f} / {m[1:].min():.4f}..{m[1:].max():.4f} | {surprised}/{a.seeds} "
-                              f"| {np.mean(firsts):.3f} / {np.mean(laters):.3f} |", flush=True)
+                        lines.append(f"| {name} | {label} | {emotion} | {g:g} | {within}/{a.seeds} | "
+                                     f"{a.seeds * (n - 2) / n:.1f}/{a.seeds} | {inside}: {m[0]:.4f} / {m[1:].min():.4f}.."
+                                     f"{m[1:].max():.4f} | {surprised}/{a.seeds} | {np.mean(firsts):.3f} / {np.mean(laters):.3f} |")
+                        print(lines[-1], flush=True)
+                        rows.append({"clip": name, "sampler": label, "emotion": emotion, "guidance": g, "windows": n,
+                                     "within_of_seeds": within, "seeds": a.seeds, "mean_first": float(m[0]),
+                                     "mean_later_min": float(m[1:].min()), "mean_later_max": float(m[1:].max()),
+                                     "surprised_of_seeds": surprised, "brow_outer_first": float(np.mean(firsts)),
+                                     "brow_outer_later": float(np.mean(laters))})
+    if a.out is not None:
+        from emodiffusion import fileio
+
+        ckpt = a.checkpoint.resolve()
+        shown = ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt
+        command = ("python benchmarks/first_window.py " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
+        meta = {"command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread",
+                "checkpoint": str(shown), "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+                "wall_seconds": time.time() - t0}
+        head = (f"`{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before:.1f} before, "
+                f"{meta['load_average_1min']['after']:.1f} after; {meta['wall_seconds']:.0f} s); {shown}, "
+                f"temperature 1, seeds 0-{a.seeds - 1}. `{LONG}`: the 32 LJ Speech clips end to end (3.5 min).")
+        fileio.write_result_files(a.out, {**meta, "rows": rows},
+                                  "\n".join(["# The first window against the later ones (issue 13)", "", head, "", *lines, ""]))
     return 0
 
 
