@@ -291,8 +291,9 @@ def windows_features(tr: ProsodyTrack, windows, *, mode: str = "normalised", spe
     """[len(windows), NUM_FEATURES] for (start_s, stop_s) windows of the track.
 
     ``take`` holds the whole take's statistics (floor, pause threshold); ``speaker`` the levels
-    the normalised features are relative to (default: the take's). What is per frame (semitones,
-    their changes, pause frames) is computed once for the track, the statistics per window.
+    the normalised features are relative to (default: the take's). The windows' frames are gathered
+    into one array and every statistic is taken for all windows at once (masked where a frame is
+    not voiced, not speech, or not the window's), but for the energy peaks, counted per window.
     """
     if mode not in MODES:
         raise ValueError(f"prosody mode must be one of {', '.join(MODES)}, got {mode!r}")
@@ -356,7 +357,8 @@ def _masked_mean(x: np.ndarray, mask: np.ndarray, count: np.ndarray) -> np.ndarr
 
 def _masked_quantiles(x: np.ndarray, mask: np.ndarray, count: np.ndarray):
     """Per row, the median and the 90th and 10th percentiles of x where mask, as np.median and
-    np.percentile's linear method give them (NaN-free garbage for rows of fewer than one value)."""
+    np.percentile's linear method give them (a row without a value gives inf or NaN: the caller
+    masks such rows)."""
     ordered = np.sort(np.where(mask, x, np.inf), axis=1)
     last = np.maximum(count - 1, 0)
     rows = np.arange(len(x))
