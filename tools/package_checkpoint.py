@@ -48,15 +48,17 @@ def main(argv=None) -> int:
         sampling = {k: getattr(given, k) for k in SAMPLING_KEYS}
     pipe = EmoDiffusionPipeline.from_run(a.run_dir, window_frames=a.window, overlap_frames=a.overlap,
                                          trained_on=trained_on, **sampling)
+    reader_files = {}
     if a.reader_from is not None:
         from emodiffusion.models.emotion_reader import FILE_STEM, EmotionReader
 
         pipe.reader = EmotionReader.load(a.reader_from / FILE_STEM)
+        # its own files, with the sidecar's training command and accuracies, read before anything
+        # is written: --reader-from may be OUT_DIR itself (a new model into the shipped folder)
+        reader_files = {FILE_STEM + s: (a.reader_from / (FILE_STEM + s)).read_bytes() for s in (".safetensors", ".json")}
     out = pipe.save_pretrained(a.out_dir, overwrite=a.force)
-    if a.reader_from is not None:  # the reader's own sidecar, with its training command and accuracies
-        for suffix in (".safetensors", ".json"):
-            name = FILE_STEM + suffix
-            fileio.write_bytes(out / name, (a.reader_from / name).read_bytes(), overwrite=True)
+    for name, data in reader_files.items():
+        fileio.write_bytes(out / name, data, overwrite=True)
     size = sum(f.stat().st_size for f in out.iterdir())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")
     return 0
