@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from emodiffusion.animation import EmotionTrack
-from emodiffusion.audio import prosody
+from emodiffusion.audio import prosody, prosody_features
 from emodiffusion.checkpoint import CheckpointError
 from emodiffusion.emotions import EMOTIONS
 from emodiffusion.models.emotion_reader import EmotionReader, ReaderConfig, smooth
@@ -35,26 +35,26 @@ def test_pitch_is_tracked():
 
 def test_normalised_features_ignore_the_speakers_pitch_and_absolute_ones_do_not():
     low, high = prosody.track(voice(120.0), SR), prosody.track(voice(240.0), SR)  # one octave apart
-    f_abs = [prosody.window_features(tr, 0.5, 2.5, mode="absolute") for tr in (low, high)]
-    f_norm = [prosody.window_features(tr, 0.5, 2.5, mode="normalised") for tr in (low, high)]
-    i = prosody.FEATURE_NAMES.index("f0_level")
+    f_abs = [prosody_features.window_features(tr, 0.5, 2.5, mode="absolute") for tr in (low, high)]
+    f_norm = [prosody_features.window_features(tr, 0.5, 2.5, mode="normalised") for tr in (low, high)]
+    i = prosody_features.FEATURE_NAMES.index("f0_level")
     assert f_abs[1][i] - f_abs[0][i] == pytest.approx(12.0, abs=0.6)
     assert f_norm[1][i] == pytest.approx(f_norm[0][i], abs=0.6)
-    sd = prosody.FEATURE_NAMES.index("f0_sd")
+    sd = prosody_features.FEATURE_NAMES.index("f0_sd")
     assert f_norm[1][sd] == pytest.approx(f_norm[0][sd], abs=0.3)   # range in semitones: the same
 
 
 def test_a_reference_clip_gives_the_level_back():
     take, ref = prosody.track(voice(240.0), SR), prosody.track(voice(120.0, seed=1), SR)
-    f = prosody.window_features(take, 0.5, 2.5, mode="normalised", speaker=prosody.SpeakerStats.of(ref))
-    assert f[prosody.FEATURE_NAMES.index("f0_level")] == pytest.approx(12.0, abs=0.8)
+    f = prosody_features.window_features(take, 0.5, 2.5, mode="normalised", speaker=prosody.SpeakerStats.of(ref))
+    assert f[prosody_features.FEATURE_NAMES.index("f0_level")] == pytest.approx(12.0, abs=0.8)
 
 
 def test_silence_is_refused_with_a_message():
     with pytest.raises(prosody.ProsodyError, match="no voiced speech"):
         prosody.SpeakerStats.of(prosody.track(np.zeros(SR, np.float32), SR), "quiet.wav")
     with pytest.raises(ValueError, match="prosody mode"):
-        prosody.window_features(prosody.track(voice(200.0), SR), 0, 1, mode="loud")
+        prosody_features.window_features(prosody.track(voice(200.0), SR), 0, 1, mode="loud")
 
 
 def test_smoothing_is_a_centred_moving_average():
@@ -179,7 +179,7 @@ def test_the_reader_recipe_refuses_an_f0_shift_that_would_cancel_or_break(args, 
 
 
 def test_the_syllable_count_equals_its_frame_by_frame_definition():
-    """prosody._count_peaks visits only the contour's local maxima; it must count exactly what a
+    """prosody_features._count_peaks visits only the contour's local maxima; it must count exactly what a
     walk over every frame counts (plateaus, ties and empty windows included)."""
     def walk(env, min_rise_db=3.0):
         if len(env) < 3:
@@ -196,7 +196,7 @@ def test_the_syllable_count_equals_its_frame_by_frame_definition():
     for k in range(600):
         n = int(rng.integers(0, 300))
         env = np.cumsum(rng.normal(0, rng.uniform(0.5, 4), n)) if k % 3 else np.round(rng.normal(0, 5, n))
-        assert prosody._count_peaks(env) == walk(env)
+        assert prosody_features._count_peaks(env) == walk(env)
 
 
 def test_a_reader_saved_before_the_numpy_tracker_reads_with_praat(tmp_path):
@@ -258,8 +258,8 @@ def test_a_coarser_track_step_keeps_the_pitch_and_the_take_and_its_reader_record
     assert (len(fine.f0), len(coarse.f0)) == (300, 150) and coarse.duration == pytest.approx(fine.duration)
     assert abs(np.median(12 * np.log2(coarse.f0[coarse.f0 > 0] / 200.0))) < 0.3
     assert np.mean(coarse.f0 > 0) == pytest.approx(np.mean(fine.f0 > 0), abs=0.05)
-    i = prosody.FEATURE_NAMES.index("rate")   # syllables per second: 3 Hz gating on either step
-    rates = [prosody.window_features(tr, 0.5, 2.5)[i] for tr in (fine, coarse)]
+    i = prosody_features.FEATURE_NAMES.index("rate")   # syllables per second: 3 Hz gating on either step
+    rates = [prosody_features.window_features(tr, 0.5, 2.5)[i] for tr in (fine, coarse)]
     assert rates[0] == pytest.approx(rates[1], rel=0.25) and 3.0 < rates[0] < 8.0   # per second of speech
     torch.manual_seed(0)
     reader = EmotionReader(ReaderConfig(track_hop_s=0.02))
@@ -290,18 +290,18 @@ def test_each_windows_features_are_those_of_its_own_stretch_of_track():
     for hop in (0.01, 0.02):
         tr = prosody.track(x, SR, hop_s=hop)
         take = prosody.SpeakerStats.of(tr)
-        wins = prosody.reader_windows(tr.duration, 1.0, 0.35)
-        rows = prosody.windows_features(tr, wins, mode="absolute", take=take)
-        assert rows.shape == (len(wins), prosody.NUM_FEATURES) and len(wins) >= 8
+        wins = prosody_features.reader_windows(tr.duration, 1.0, 0.35)
+        rows = prosody_features.windows_features(tr, wins, mode="absolute", take=take)
+        assert rows.shape == (len(wins), prosody_features.NUM_FEATURES) and len(wins) >= 8
         for (start, stop), row in zip(wins, rows):
             a, b = int(start / hop), int(round(stop / hop))
             alone = prosody.ProsodyTrack(tr.f0[a:b], tr.energy[a:b], tr.tilt[a:b], hop)
-            assert np.allclose(row, prosody.window_features(alone, 0.0, (b - a) * hop, mode="absolute", take=take),
+            assert np.allclose(row, prosody_features.window_features(alone, 0.0, (b - a) * hop, mode="absolute", take=take),
                                rtol=1e-9, atol=1e-9)
             voiced = tr.f0[a:b] > 0
             st = 12 * np.log2(tr.f0[a:b][voiced] / 100.0)
             slope = np.polyfit(np.flatnonzero(voiced) * hop, st, 1)[0]
-            assert row[prosody.FEATURE_NAMES.index("f0_slope")] == pytest.approx(slope, rel=1e-9, abs=1e-9)
+            assert row[prosody_features.FEATURE_NAMES.index("f0_slope")] == pytest.approx(slope, rel=1e-9, abs=1e-9)
 
 
 def _one_window_at_a_time(tr, windows, mode, speaker, take):
@@ -309,8 +309,8 @@ def _one_window_at_a_time(tr, windows, mode, speaker, take):
     hop, rel = tr.hop_s, mode != "absolute"
     voiced_all = tr.f0 > 0
     semis = 12.0 * np.log2(np.maximum(tr.f0, 1e-6) / 100.0)
-    speech_all = tr.energy > take.energy_max - prosody.SILENCE_DB
-    out = np.zeros((len(windows), prosody.NUM_FEATURES))
+    speech_all = tr.energy > take.energy_max - prosody_features.SILENCE_DB
+    out = np.zeros((len(windows), prosody_features.NUM_FEATURES))
     for row, (start, stop) in zip(out, windows):
         a, b = int(start / hop), max(int(start / hop) + 1, int(round(stop / hop)))
         en, tl, voiced, speech = tr.energy[a:b], tr.tilt[a:b], voiced_all[a:b], speech_all[a:b]
@@ -329,7 +329,7 @@ def _one_window_at_a_time(tr, windows, mode, speaker, take):
             row[0] = speaker.f0_median
         row[6] = voiced.mean()
         row[8] = en[speech].std() if speech.sum() > 1 else 0.0
-        row[10] = prosody._count_peaks(en, width=prosody._smooth_frames(hop)) / max(speech.sum() * hop, 0.1)
+        row[10] = prosody_features._count_peaks(en, width=prosody_features._smooth_frames(hop)) / max(speech.sum() * hop, 0.1)
         row[11] = 1.0 - speech.mean()
     return out
 
@@ -349,13 +349,17 @@ def test_windows_features_equal_one_window_at_a_time():
     tr = prosody.ProsodyTrack(f0, energy, rng.normal(-10, 3, n), hop)
     take = prosody.SpeakerStats.of(tr)
     other = prosody.SpeakerStats(f0_median=3.0, f0_floor=-2.0, energy_median=-25.0, tilt_median=-8.0, energy_max=-5.0)
-    windows = (prosody.reader_windows(tr.duration, 2.0, 0.5) + [(2.2, 3.0), (3.9, 4.05), (3.93, 4.05), (7.5, 9.0),
-                                                               (0.0, 0.01), (3.0, 3.37)])
-    for mode in prosody.MODES:
+    windows = (prosody_features.reader_windows(tr.duration, 2.0, 0.5)
+               + [(2.2, 3.0), (3.9, 4.05), (3.93, 4.05), (4.0, 4.02), (4.0, 4.06), (7.5, 9.0), (0.0, 0.01), (3.0, 3.37)])
+    voiced_counts = {int((f0[int(a / hop):int(round(b / hop))] > 0).sum()) for a, b in windows}
+    assert {0, 1, 2, 3} <= voiced_counts and max(int(round(b / hop)) for _, b in windows) > n  # the cases named
+    for mode in prosody_features.MODES:
         for speaker in (None, other):
-            got = prosody.windows_features(tr, windows, mode=mode, speaker=speaker, take=take)
+            got = prosody_features.windows_features(tr, windows, mode=mode, speaker=speaker, take=take)
             want = _one_window_at_a_time(tr, windows, mode, speaker or take, take)
             assert np.allclose(got, want, rtol=1e-9, atol=1e-9), (mode, speaker, np.argwhere(~np.isclose(got, want)))
+    with pytest.raises(ValueError, match="window 1 .* starts past the track's end"):
+        prosody_features.windows_features(tr, [(0.0, 1.0), (8.0, 9.0)], take=take)
 
 
 def test_a_reference_clip_is_tracked_as_the_reader_tracks(monkeypatch):

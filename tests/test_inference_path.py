@@ -52,7 +52,7 @@ def test_module_counter_sees_what_runs():
 
 #: The emotion reader runs beside that path: it reads the voice's emotion into Animation.emotion
 #: (reported; it steers the face only with emotion="auto" or a blend). Its own modules:
-READER = {"models/emotion_reader.py", "audio/prosody.py", "audio/pitch.py", "animation.py"}
+READER = {"models/emotion_reader.py", "audio/prosody.py", "audio/prosody_features.py", "audio/pitch.py", "animation.py"}
 
 
 def _speech(tmp_path):

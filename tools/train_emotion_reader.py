@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emodiffusion import fileio  # noqa: E402
-from emodiffusion.audio import prosody  # noqa: E402
+from emodiffusion.audio import prosody, prosody_features  # noqa: E402
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio  # noqa: E402
 from emodiffusion.data.corpus import Corpus  # noqa: E402
 from emodiffusion.emotions import EMOTIONS, HIGH_AROUSAL  # noqa: E402
@@ -72,8 +72,8 @@ def _tracks(cache: Path, name: str, items, pitch: str, hop_s: float):
 
 def _windows(tr, cfg, reference=None):
     take = prosody.SpeakerStats.of(tr)
-    wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    return wins, prosody.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
+    wins = prosody_features.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
+    return wins, prosody_features.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
 
 
 def _label_at(rec, t: float):
@@ -210,7 +210,7 @@ def real_counts(model):
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--corpus", required=True, help="the synthetic corpus (train and test splits)")
-    ap.add_argument("--mode", default="normalised", choices=prosody.MODES)
+    ap.add_argument("--mode", default="normalised", choices=prosody_features.MODES)
     ap.add_argument("--pitch", default="autocorrelation", choices=prosody.PITCH_TRACKERS,
                     help="the F0 tracker (prosody.PITCH_TRACKERS; praat needs praat-parselmouth)")
     ap.add_argument("--track-hop", type=float, default=ReaderConfig.track_hop_s,

@@ -1,7 +1,7 @@
 """The emotion reader: what emotion the voice carries, per window, measured apart from the face.
 
     audio -> prosody.track (F0, energy, tilt every ``track_hop_s``)
-          -> windows of ``window_s`` every ``hop_s`` -> prosody.windows_features
+          -> windows of ``window_s`` every ``hop_s`` -> prosody_features.windows_features
           -> standardised (training statistics, saved as buffers) -> small MLP
           -> probabilities over the nine emotions + an intensity in 0..1, per window
           -> smoothed over ``smooth_windows`` neighbouring windows -> EmotionTrack
@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from emodiffusion.animation import EmotionTrack
-from emodiffusion.audio import prosody
+from emodiffusion.audio import prosody, prosody_features
 from emodiffusion.emotions import NUM_EMOTIONS
 
 KIND = "emotion-reader"
@@ -32,7 +32,7 @@ FILE_STEM = "emotion_reader"   # inside a pipeline folder
 
 @dataclass
 class ReaderConfig:
-    mode: str = "normalised"   # prosody.MODES
+    mode: str = "normalised"   # prosody_features.MODES
     window_s: float = 2.0
     hop_s: float = 0.5
     hidden: int = 32
@@ -41,8 +41,8 @@ class ReaderConfig:
     track_hop_s: float = 0.02  # the tracks' step (docs/model.md, "The track step"; readers saved without it used 10 ms)
 
     def validate(self, where: str = "ReaderConfig") -> None:
-        if self.mode not in prosody.MODES:
-            raise ValueError(f"{where}.mode: must be one of {', '.join(prosody.MODES)}, got {self.mode!r}")
+        if self.mode not in prosody_features.MODES:
+            raise ValueError(f"{where}.mode: must be one of {', '.join(prosody_features.MODES)}, got {self.mode!r}")
         if not (self.window_s > 0 and 0 < self.hop_s <= self.window_s):
             raise ValueError(f"{where}: need window_s > 0 and 0 < hop_s <= window_s")
         if self.pitch not in prosody.PITCH_TRACKERS:
@@ -57,8 +57,8 @@ def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
     """(window (start, stop) list, features [N, F]) of one take."""
     tr = prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s)
     take = prosody.SpeakerStats.of(tr, where)
-    wins = prosody.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    x = prosody.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
+    wins = prosody_features.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
+    x = prosody_features.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
     return wins, x.astype(np.float32)
 
 
@@ -99,10 +99,10 @@ class EmotionReader(nn.Module):
         super().__init__()
         self.cfg = cfg or ReaderConfig()
         self.cfg.validate()
-        self.register_buffer("feat_mean", torch.zeros(prosody.NUM_FEATURES))
-        self.register_buffer("feat_std", torch.ones(prosody.NUM_FEATURES))
+        self.register_buffer("feat_mean", torch.zeros(prosody_features.NUM_FEATURES))
+        self.register_buffer("feat_std", torch.ones(prosody_features.NUM_FEATURES))
         h = self.cfg.hidden
-        self.net = nn.Sequential(nn.Linear(prosody.NUM_FEATURES, h), nn.GELU(), nn.Dropout(0.1),
+        self.net = nn.Sequential(nn.Linear(prosody_features.NUM_FEATURES, h), nn.GELU(), nn.Dropout(0.1),
                                  nn.Linear(h, h), nn.GELU(), nn.Linear(h, NUM_EMOTIONS + 1))
 
     def set_normaliser(self, x: np.ndarray) -> None:
