@@ -4,8 +4,9 @@ the shipped checkpoint's raw output leaves 0..1, on real speech (docs/exports.md
     python benchmarks/blinks_and_clamping.py [AUDIO ...] [--out STEM]    (default: real clips in ../shared)
 
 The shipped pipeline at its own settings (pipeline.json's sampler and steps), seed 0, one torch
-thread. Writes STEM.md (the table, with the command, machine and load) and STEM.json (default
-benchmarks/results/blinks_and_clamping).
+thread. Writes STEM.md (the table, with the command, machine and load) and STEM.json: by default
+benchmarks/results/blinks_and_clamping for the default clips; clips given are only printed
+unless --out is given too.
 """
 
 from __future__ import annotations
@@ -46,9 +47,11 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("audio", nargs="*", type=Path, help="audio files (default: the real clips in ../shared)")
-    p.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/blinks_and_clamping", help="results stem")
+    p.add_argument("--out", type=Path, default=None, help="results stem (default: benchmarks/results/"
+                   "blinks_and_clamping for the default clips; print only for clips given)")
     a = p.parse_args(argv)
     paths = a.audio or DEFAULT
+    out = a.out if a.out is not None or a.audio else ROOT / "benchmarks/results/blinks_and_clamping"
     torch.set_num_threads(1)
     t_start, load_before = time.time(), os.getloadavg()[0]
     pipe = EmoDiffusionPipeline.from_pretrained(DEFAULT_CHECKPOINT)
@@ -100,7 +103,8 @@ def main(argv=None) -> int:
         f"| clip | s | {' | '.join(f'blinks/min {k}' for k in totals)} | outside 0..1 | beyond 0.01 | "
         f"beyond {CLAMP_NOTE_BEYOND:g} | max excess |",
         "|---|---|---|---|---|---|---|---|---|", *rows, ""])
-    fileio.write_result_files(a.out, result, md)
+    if out is not None:
+        fileio.write_result_files(out, result, md)
     print(md)
     return 0
 

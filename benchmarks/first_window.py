@@ -137,10 +137,14 @@ def main(argv=None) -> int:
         meta = {"command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
                 "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread",
                 "checkpoint": str(shown), "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
-                "wall_seconds": time.time() - t0}
+                "wall_seconds": time.time() - t0, "temperature": pipe.settings.temperature,
+                "reader": "none" if pipe.reader is None else
+                f"{pipe.reader.cfg.pitch} pitch, {pipe.reader.cfg.track_hop_s * 1000:g} ms track, "
+                f"{pipe.reader.cfg.smooth_windows}-window smoothing"}
         head = (f"`{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before:.1f} before, "
                 f"{meta['load_average_1min']['after']:.1f} after; {meta['wall_seconds']:.0f} s); {shown}, "
-                f"temperature 1, seeds 0-{a.seeds - 1}. `{LONG}`: the 32 LJ Speech clips end to end (3.5 min).")
+                f"temperature {pipe.settings.temperature:g}, seeds 0-{a.seeds - 1}; its reader: {meta['reader']}. "
+                f"`{LONG}`: the 32 LJ Speech clips end to end (3.5 min).")
         fileio.write_result_files(a.out, {**meta, "rows": rows},
                                   "\n".join(["# The first window against the later ones (issue 13)", "", head, "", *lines, ""]))
     return 0
