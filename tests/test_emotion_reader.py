@@ -358,8 +358,22 @@ def test_windows_features_equal_one_window_at_a_time():
             got = prosody_features.windows_features(tr, windows, mode=mode, speaker=speaker, take=take)
             want = _one_window_at_a_time(tr, windows, mode, speaker or take, take)
             assert np.allclose(got, want, rtol=1e-9, atol=1e-9), (mode, speaker, np.argwhere(~np.isclose(got, want)))
-    with pytest.raises(ValueError, match="window 1 .* starts past the track's end"):
+    with pytest.raises(ValueError, match="window 1 .* starts outside the track"):
         prosody_features.windows_features(tr, [(0.0, 1.0), (8.0, 9.0)], take=take)
+    with pytest.raises(ValueError, match="window 0 .* starts outside the track"):
+        prosody_features.windows_features(tr, [(-0.5, 1.0)], take=take)
+
+
+def test_windows_features_are_the_same_a_chunk_at_a_time(monkeypatch):
+    """Long takes are gathered WINDOW_CHUNK windows at a time: chunks of 3 give what one chunk gives."""
+    rng = np.random.default_rng(5)
+    n = 300
+    tr = prosody.ProsodyTrack(np.where(rng.random(n) < 0.7, 150 * 2 ** rng.normal(0, 0.2, n), 0.0),
+                              rng.normal(-30, 6, n), rng.normal(-10, 2, n), 0.02)
+    windows = prosody_features.reader_windows(tr.duration, 1.0, 0.25)
+    whole = prosody_features.windows_features(tr, windows, mode="absolute")
+    monkeypatch.setattr(prosody_features, "WINDOW_CHUNK", 3)
+    assert len(windows) > 3 * 5 and np.array_equal(prosody_features.windows_features(tr, windows, mode="absolute"), whole)
 
 
 def test_a_reference_clip_is_tracked_as_the_reader_tracks(monkeypatch):

@@ -94,10 +94,10 @@ def windows_features(tr: ProsodyTrack, windows, *, mode: str = "normalised", spe
     hop, n = tr.hop_s, len(tr.f0)
     a = np.array([int(start / hop) for start, _ in windows], dtype=np.int64).reshape(-1)
     b = np.maximum(a + 1, np.array([int(round(stop / hop)) for _, stop in windows], dtype=np.int64).reshape(-1))
-    late = np.flatnonzero(a >= n)
-    if len(late):
-        start, stop = windows[int(late[0])]
-        raise ValueError(f"window {int(late[0])} ({start:g}-{stop:g} s) starts past the track's end ({n * hop:g} s)")
+    outside = np.flatnonzero((a < 0) | (a >= n))
+    if len(outside):
+        start, stop = windows[int(outside[0])]
+        raise ValueError(f"window {int(outside[0])} ({start:g}-{stop:g} s) starts outside the track (0-{n * hop:g} s)")
     # per frame, once for the track: semitones (voiced F0 is >= the floor, so these are its
     # semitones), voiced frames, speech (not pause) frames
     frames = (semitones(np.maximum(tr.f0, 1e-6)), tr.f0 > 0, tr.energy > take.energy_max - SILENCE_DB)
