@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shlex
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +23,9 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from interleaved import speed_meta  # noqa: E402  (benchmarks/: the date, machine and load of a run)
 from emodiffusion.blendshapes import MODEL_51  # noqa: E402
 
 REAL = ROOT.parent / "shared" / "data" / "real"
@@ -90,13 +90,11 @@ def main(argv=None) -> int:
     rows.append("| all | | " + " | ".join(f"{n / m:.1f}" for n, m in totals.values()) + " | | | | |")
     s = pipe.settings
     command = ("python benchmarks/blinks_and_clamping.py " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
-    result.update(command=command, date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                  machine=f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread",
-                  settings=f"{s.sampler} {s.steps} steps", load_average_1min={"before": load_before, "after": os.getloadavg()[0]},
-                  all={k: n / m for k, (n, m) in totals.items()})
+    result.update(speed_meta(1, load_before, command=command, settings=f"{s.sampler} {s.steps} steps",
+                             all={k: n / m for k, (n, m) in totals.items()}))
     md = "\n".join([
         "# Blinks and clamping on real speech", "",
-        f"`{command}` on {result['date']} ({result['machine']}; the shipped pipeline at its settings, "
+        f"`{command}` on {result['date']} ({result['machine']}, one thread; the shipped pipeline at its settings, "
         f"{result['settings']}, seed 0; 1-minute load average {load_before:.1f} before, "
         f"{result['load_average_1min']['after']:.1f} after; {(time.time() - t_start) / 60:.1f} min). Blinks: the mean "
         "eyelid crossing 0.5 upwards. \"outside 0..1\" and the rest: the raw values of the temperature-1 run.", "",

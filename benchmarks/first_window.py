@@ -22,11 +22,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shlex
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +32,9 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from interleaved import repo_path, speed_meta  # noqa: E402  (benchmarks/: the date, machine and load of a run)
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio  # noqa: E402
 from emodiffusion.blendshapes import DEFAULT_REGIONS, MODEL_51  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT  # noqa: E402
@@ -131,18 +131,12 @@ def main(argv=None) -> int:
     if a.out is not None:
         from emodiffusion import fileio
 
-        ckpt = a.checkpoint.resolve()
-        shown = ckpt.relative_to(ROOT) if ckpt.is_relative_to(ROOT) else ckpt
         command = ("python benchmarks/first_window.py " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
-        meta = {"command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread",
-                "checkpoint": str(shown), "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
-                "wall_seconds": time.time() - t0, "temperature": pipe.settings.temperature,
-                "reader": "none" if pipe.reader is None else
-                f"{pipe.reader.cfg.pitch} pitch, {pipe.reader.cfg.track_hop_s * 1000:g} ms track, "
-                f"{pipe.reader.cfg.smooth_windows}-window smoothing"}
-        head = (f"`{command}` on {meta['date']} ({meta['machine']}; 1-minute load average {load_before:.1f} before, "
-                f"{meta['load_average_1min']['after']:.1f} after; {meta['wall_seconds']:.0f} s); {shown}, "
+        meta = speed_meta(1, load_before, command=command, checkpoint=repo_path(a.checkpoint),
+                          wall_seconds=time.time() - t0, temperature=pipe.settings.temperature,
+                          reader="none" if pipe.reader is None else pipe.reader.cfg.describe())
+        head = (f"`{command}` on {meta['date']} ({meta['machine']}, one thread; 1-minute load average {load_before:.1f} "
+                f"before, {meta['load_average_1min']['after']:.1f} after; {meta['wall_seconds']:.0f} s); {meta['checkpoint']}, "
                 f"temperature {pipe.settings.temperature:g}, seeds 0-{a.seeds - 1}; its reader: {meta['reader']}. "
                 f"`{LONG}`: the 32 LJ Speech clips end to end (3.5 min).")
         fileio.write_result_files(a.out, {**meta, "rows": rows},

@@ -1,4 +1,5 @@
-"""Timing several variants in interleaved rounds: the benchmarks' one timing loop.
+"""Timing several variants in interleaved rounds: the benchmarks' one timing loop, and what every
+results file records of its run (``speed_meta``, ``repo_path``).
 
 Each round runs every variant once, in order, so a slow stretch of a shared machine hits all of
 them alike; the medians and their ratios, not the raw seconds, are what the benchmarks report.
@@ -11,7 +12,10 @@ import platform
 import statistics
 import time
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def interleaved_times(variants: dict[str, Callable[[], object]], rounds: int, *,
@@ -38,3 +42,9 @@ def speed_meta(threads: int, load_before: float, **fields) -> dict:
     return {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}",
             "threads": threads, **fields, "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]}}
+
+
+def repo_path(path) -> str:
+    """A path as the docs name it: relative to the repository where it lies inside, else as given."""
+    full = Path(path).resolve()
+    return str(full.relative_to(ROOT)) if full.is_relative_to(ROOT) else str(path)

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from interleaved import speed_meta  # noqa: E402  (benchmarks/: the date, machine and load of a run)
+from interleaved import repo_path, speed_meta  # noqa: E402  (benchmarks/: the date, machine and load of a run)
 from emodiffusion import fileio  # noqa: E402
 from emodiffusion.blendshapes import MODEL_51  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT  # noqa: E402
@@ -51,12 +51,6 @@ def signature(values: np.ndarray, name: str) -> float:
     return float(sum(values[:, idx].mean() for idx in SIGNATURES[name]))
 
 
-def _shown(path: Path) -> str:
-    """A checkpoint folder as the docs name it: relative to the repository where it lies inside."""
-    full = Path(path).resolve()
-    return str(full.relative_to(ROOT)) if full.is_relative_to(ROOT) else str(path)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
@@ -67,9 +61,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     pipe = EmoDiffusionPipeline.from_pretrained(a.checkpoint)
     command = "python benchmarks/real_emotion_faces.py " + shlex.join(argv if argv is not None else sys.argv[1:])
-    reader = "no reader" if pipe.reader is None else (f"its reader ({pipe.reader.cfg.pitch} pitch, "
-                                                      f"{pipe.reader.cfg.track_hop_s * 1000:g} ms track)")
-    meta = speed_meta(1, os.getloadavg()[0], command=command, checkpoint=_shown(a.checkpoint), reader=reader,
+    reader = "no reader" if pipe.reader is None else f"its reader ({pipe.reader.cfg.describe()})"
+    meta = speed_meta(1, os.getloadavg()[0], command=command, checkpoint=repo_path(a.checkpoint), reader=reader,
                       temperature=a.temperature)
     head = (f"`{command}` on {meta['date']} ({meta['machine']}, one thread; load average "
             f"{meta['load_average_1min']['before']:.2f} at the start), {meta['checkpoint']} and {reader}, "

@@ -37,7 +37,7 @@ from emodiffusion.audio import prosody, prosody_features  # noqa: E402
 from emodiffusion.audio.loading import SAMPLE_RATE, load_audio  # noqa: E402
 from emodiffusion.data.corpus import Corpus  # noqa: E402
 from emodiffusion.emotions import EMOTIONS, HIGH_AROUSAL  # noqa: E402
-from emodiffusion.models.emotion_reader import EmotionReader, ReaderConfig  # noqa: E402
+from emodiffusion.models.emotion_reader import EmotionReader, ReaderConfig, track_features  # noqa: E402
 
 LJ_DIR = ROOT.parent / "shared" / "data" / "real" / "speech" / "ljspeech"
 REAL_DIR = ROOT.parent / "shared" / "data" / "real" / "emotional-speech"
@@ -70,12 +70,6 @@ def _tracks(cache: Path, name: str, items, pitch: str, hop_s: float):
     return out
 
 
-def _windows(tr, cfg, reference=None):
-    take = prosody.SpeakerStats.of(tr)
-    wins = prosody_features.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    return wins, prosody_features.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
-
-
 def _label_at(rec, t: float):
     if rec.emotion_segments:
         f = int(t * FPS)
@@ -99,7 +93,7 @@ def synth_data(corpus, tracks, cfg, split, use_reference):
         if use_reference:
             others = [c for c in refs.get(r.speaker, []) if c != r.id]
             ref = prosody.SpeakerStats.of(tracks[others[0]]) if others else None
-        wins, x = _windows(tracks[r.id], cfg, ref)
+        wins, x = track_features(tracks[r.id], cfg, ref)
         for (a, b), row in zip(wins, x):
             emo, inten = _label_at(r, (a + b) / 2)
             X.append(row)
@@ -145,7 +139,7 @@ def lj_data(rendered, originals, cfg, held_out: bool, use_reference: bool):
         if (c in LJ_HELD_OUT) != held_out:
             continue
         ref = prosody.SpeakerStats.of(originals[c]) if use_reference else None
-        _, x = _windows(tr, cfg, ref)
+        _, x = track_features(tr, cfg, ref)
         X += list(x)
         Y += [EMOTIONS.index(e)] * len(x)
         I += [float(inten)] * len(x)

@@ -40,6 +40,10 @@ class ReaderConfig:
     pitch: str = "autocorrelation"  # prosody.PITCH_TRACKERS (readers saved without it used "praat")
     track_hop_s: float = 0.02  # the tracks' step (docs/model.md, "The track step"; readers saved without it used 10 ms)
 
+    def describe(self) -> str:
+        """How results files name this reader's tracking: pitch tracker, track step, smoothing."""
+        return f"{self.pitch} pitch, {self.track_hop_s * 1000:g} ms track, {self.smooth_windows}-window smoothing"
+
     def validate(self, where: str = "ReaderConfig") -> None:
         if self.mode not in prosody_features.MODES:
             raise ValueError(f"{where}.mode: must be one of {', '.join(prosody_features.MODES)}, got {self.mode!r}")
@@ -55,11 +59,18 @@ class ReaderConfig:
 def clip_features(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig,
                   reference: prosody.SpeakerStats | None = None, where: str = "audio"):
     """(window (start, stop) list, features [N, F]) of one take."""
-    tr = prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s)
+    wins, x = track_features(prosody.track(audio, sample_rate, pitch=cfg.pitch, hop_s=cfg.track_hop_s), cfg,
+                             reference, where)
+    return wins, x.astype(np.float32)
+
+
+def track_features(tr: prosody.ProsodyTrack, cfg: ReaderConfig, reference: prosody.SpeakerStats | None = None,
+                   where: str = "audio"):
+    """(window list, float64 features [N, F]) of a take's prosody track, windowed as ``cfg`` reads
+    it (training reads cached tracks through this too)."""
     take = prosody.SpeakerStats.of(tr, where)
     wins = prosody_features.reader_windows(tr.duration, cfg.window_s, cfg.hop_s)
-    x = prosody_features.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
-    return wins, x.astype(np.float32)
+    return wins, prosody_features.windows_features(tr, wins, mode=cfg.mode, speaker=reference, take=take)
 
 
 def reference_stats(audio: np.ndarray, sample_rate: int, cfg: ReaderConfig, where: str = "reference") -> prosody.SpeakerStats:
