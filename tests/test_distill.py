@@ -63,3 +63,30 @@ def test_crops_are_windows_of_the_clips():
     assert out.shape == (50, 40)
     assert all(np.array_equal(np.diff(row), np.ones(39)) for row in out)   # contiguous samples of one clip
     assert any(row[0] >= 1000 for row in out) and any(row[0] < 100 for row in out)
+
+
+def test_the_pair_term_matches_the_seed_differences():
+    teacher = tiny("sample")
+    audio = distill.paired(torch.randn(2, 640 * 8) * 0.1)
+    assert torch.equal(audio[0], audio[2]) and torch.equal(audio[1], audio[3])
+    with torch.no_grad():
+        plain = distill.distil(teacher, copy.deepcopy(teacher), audio, 2, torch.Generator().manual_seed(0))
+        with_pairs = distill.distil(teacher, copy.deepcopy(teacher), audio, 2, torch.Generator().manual_seed(0),
+                                    pair_weight=2.0)
+        same = distill.distil(teacher, copy.deepcopy(teacher), audio, 1, torch.Generator().manual_seed(0), pair_weight=2.0)
+    assert float(same) < 1e-8  # the teacher's own one step: no gap, in the z_0 or in their differences
+    assert float(with_pairs) > float(plain) + 1e-6  # two steps: the seed differences are not met yet
+    # a student that ignores z_T (the same z_0 for both draws) pays the teacher's whole seed difference
+    collapsed = copy.deepcopy(teacher)
+    for den in collapsed.denoisers.values():
+        torch.nn.init.zeros_(den.latent_proj.weight)  # z_t never reaches the stack
+    with torch.no_grad():
+        c0 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0))
+        c1 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0), pair_weight=1.0)
+    assert float(c1 - c0) > 1e-4
+    try:
+        distill.distil(teacher, teacher, audio[:3], 2, torch.Generator().manual_seed(0), pair_weight=1.0)
+    except ValueError as e:
+        assert "even number of rows" in str(e)
+    else:
+        raise AssertionError("an odd paired batch was accepted")

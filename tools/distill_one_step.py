@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 python tools/distill_one_step.py --corpus /work/synth2000 --out FOLDER
         [--checkpoint emodiffusion/weights/default] [--updates 2000] [--batch 32] [--lr 5e-5] [--seed 0]
-        [--emotion-share 0.5]
+        [--emotion-share 0.5] [--pair-weight 4]
 
 Teacher: the pipeline's denoisers at DDIM 2 (its shipped sampler and steps). Student: a copy of
 them, trained so that ONE DDIM step from z_T (its z_0 estimate at the one-step schedule's
@@ -18,6 +18,11 @@ classifier-free guidance at the pipeline's guidance scale, and so does the stude
 ``window_frames`` crops of the corpus's train split (clips shorter than a window are left out and
 counted); the audio encoder, the VAE and the adapter stay the teacher's, frozen. Writes a
 pipeline folder: the student model, the teacher's settings with ``steps`` 1, its emotion reader.
+
+``--pair-weight W`` (> 0) keeps the seeds apart: each batch holds every crop twice, with the same
+condition and two draws of z_T, and adds W times the MSE between the student's and the teacher's
+DIFFERENCES of the two z_0 (the part of the result z_T decides, which the plain loss lets shrink:
+the students without it lay 0.52-0.77 x as far apart as DDIM 50's seeds, docs/inference.md).
 """
 
 from __future__ import annotations
@@ -51,10 +56,15 @@ def crops(audios: list[np.ndarray], samples: int, batch: int, rng: np.random.Gen
 
 
 def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator: torch.Generator, *,
-           emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+           emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None, scale: float = 1.0,
+           pair_weight: float = 0.0) -> torch.Tensor:
     """The distillation loss of one batch: per region, the student's one-step z_0 against the
     teacher's ``teacher_steps``-step z_0 from the same z_T; ``emotion`` labels [B] (-1: none) and
-    ``intensity`` [B] step both with guidance at ``scale``."""
+    ``intensity`` [B] step both with guidance at ``scale``. ``pair_weight`` > 0: rows i and
+    i + B/2 are the same crop and condition (``paired``), and the difference of their z_0 is matched too."""
+    if pair_weight > 0 and audio.shape[0] % 2:
+        raise ValueError(f"a paired batch needs an even number of rows, got {audio.shape[0]}")
+    half = audio.shape[0] // 2
     with torch.no_grad():
         cond, mask = teacher.audio_encoder(audio)
     schedule = teacher.schedule
@@ -72,7 +82,14 @@ def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator:
         s = student.denoisers[part]
         z0 = schedule.output_to_z0(z_T, t_one, s.guided(z_T, t_one, s.prepare(cond, mask), None, emotion, intensity, scale))
         loss = loss + torch.mean((z0 - target) ** 2)
+        if pair_weight > 0:
+            loss = loss + pair_weight * torch.mean(((z0[:half] - z0[half:]) - (target[:half] - target[half:])) ** 2)
     return loss
+
+
+def paired(x: torch.Tensor | None) -> torch.Tensor | None:
+    """Every row twice: [B, ...] -> [2B, ...], rows i and i + B the same (``distil``'s pairs)."""
+    return None if x is None else torch.cat([x, x])
 
 
 def main(argv=None) -> int:
@@ -85,7 +102,10 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=5e-5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--emotion-share", type=float, default=0.0, help="fraction of windows with a random emotion (0..1)")
+    p.add_argument("--pair-weight", type=float, default=0.0, help="weight of the seed-difference term (0: off)")
     a = p.parse_args(argv)
+    if a.pair_weight < 0 or (a.pair_weight > 0 and a.batch % 2):
+        p.error(f"--pair-weight needs a value >= 0 and an even --batch, got {a.pair_weight} and {a.batch}")
     if not 0.0 <= a.emotion_share <= 1.0:
         p.error(f"--emotion-share must be in 0..1, got {a.emotion_share}")
     if a.out.exists():
@@ -113,15 +133,17 @@ def main(argv=None) -> int:
     t0, running = time.time(), []
     scale = teacher.cfg.diffusion.guidance_scale if s.guidance_scale is None else s.guidance_scale
     steered = a.emotion_share > 0 and teacher.cfg.denoiser.emotion_conditioning
+    rows = a.batch // 2 if a.pair_weight > 0 else a.batch  # distinct crops per batch
+    twice = paired if a.pair_weight > 0 else (lambda x: x)
     for update in range(1, a.updates + 1):
         emotion = intensity = None
         if steered:
-            given = torch.from_numpy(rng.random(a.batch) < a.emotion_share)
-            labels = torch.from_numpy(rng.integers(NUM_EMOTIONS, size=a.batch))
+            given = torch.from_numpy(rng.random(rows) < a.emotion_share)
+            labels = torch.from_numpy(rng.integers(NUM_EMOTIONS, size=rows))
             emotion = torch.where(given, labels, torch.full_like(labels, NULL_EMOTION))
-            intensity = torch.from_numpy(rng.uniform(0.3, 1.0, a.batch).astype(np.float32))
-        loss = distil(teacher, student, crops(audios, samples, a.batch, rng), s.steps, gen, emotion=emotion,
-                      intensity=intensity, scale=scale)
+            intensity = torch.from_numpy(rng.uniform(0.3, 1.0, rows).astype(np.float32))
+        loss = distil(teacher, student, twice(crops(audios, samples, rows, rng)), s.steps, gen, emotion=twice(emotion),
+                      intensity=twice(intensity), scale=scale, pair_weight=a.pair_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -132,7 +154,7 @@ def main(argv=None) -> int:
     student.eval()
     trained_on = {**s.trained_on, "distilled": f"tools/distill_one_step.py --corpus {a.corpus} --checkpoint "
                   f"{a.checkpoint} --updates {a.updates} --batch {a.batch} --lr {a.lr:g} --seed {a.seed} "
-                  f"--emotion-share {a.emotion_share:g}"}
+                  f"--emotion-share {a.emotion_share:g} --pair-weight {a.pair_weight:g}"}
     settings = dataclasses.replace(s, steps=1, trained_on=trained_on)
     EmoDiffusionPipeline(student, settings, reader=pipe.reader).save_pretrained(a.out)
     print(f"wrote {a.out}")
