@@ -137,9 +137,9 @@ def test_whole_model_generate_and_latent_normaliser(monkeypatch):
 
     states, key_padding = [], layers._SkipStack._key_padding
     monkeypatch.setattr(layers._SkipStack, "_key_padding",
-                        lambda self, m: states.append(layers._FULL_MASKS_DROPPED.get()) or key_padding(self, m))
+                        lambda self, m: states.append(layers._GENERATING.get()) or key_padding(self, m))
     model.generate(audio, generator=g())
-    assert states and all(states) and not layers._FULL_MASKS_DROPPED.get()
+    assert states and all(states) and not layers._GENERATING.get()
     monkeypatch.undo()
     # generation runs in eval mode whatever the modules' modes, and gives each its own mode back
     # (a model with dropout: in train mode its outputs would differ)

@@ -105,3 +105,27 @@ def test_an_all_valid_mask_is_dropped_only_when_generating(cls):
     assert torch.equal(dropped, unmasked)
     assert torch.allclose(kept, dropped, atol=1e-5)  # masking nothing changes nothing but rounding
     assert torch.allclose(padded, run(part), atol=1e-6)  # a padded batch is masked either way
+
+
+def test_an_encoder_asked_for_its_first_rows_computes_only_those_in_its_last_block_while_generating():
+    torch.manual_seed(0)
+    for layers in (1, 3, 4):  # the final block a middle block, an output block after a middle, after none
+        stack = SkipTransformerEncoder(16, TransformerConfig(layers=layers, heads=2, ff_dim=32, dropout=0.0)).eval()
+        x = torch.randn(3, 9, 16)
+        part = lengths_to_mask(torch.tensor([9, 5, 7]), 9)
+        blocked = torch.zeros(9, 9, dtype=torch.bool)
+        blocked[4:, :4] = True  # as audio_cache.audio_only_mask: later rows may not see the first 4
+        blocked[:4, 7:] = True  # and kept rows that may not see the last two (the kept rows' own mask)
+        with torch.no_grad():
+            for mask, attn in ((None, None), (part, None), (None, blocked), (part, blocked)):
+                whole = stack(x, mask, attn)
+                with inference_kernels():
+                    rows = stack(x, mask, attn, keep=4)
+                    assert stack(x, mask, attn).shape == (3, 9, 16)  # no keep: every row
+                assert rows.shape == (3, 4, 16), rows.shape
+                assert torch.allclose(rows, whole[:, :4], atol=1e-5), (layers, mask is None, attn is None,
+                                                                       float((rows - whole[:, :4]).abs().max()))
+            assert stack(x, part, keep=4).shape == (3, 9, 16)  # outside generation: the whole stack, as trained
+        stack.train()
+        with inference_kernels():
+            assert stack(x, part, keep=4).shape == (3, 9, 16)  # training mode: never shortened

@@ -169,7 +169,7 @@ class LatentDenoiser(nn.Module):
                 from emodiffusion.models.audio_cache import audio_only_mask
 
                 blocked = audio_only_mask(prefix.shape[1], audio.tokens.shape[1], seq.device)
-            h = self.transformer(seq, mask, blocked)
+            h = self.transformer(seq, mask, blocked, keep=self.latent_tokens)  # only z's rows are read
         else:
             h = self.transformer(prefix, audio.tokens, None, audio_mask)
         return self.output_proj(h[:, :self.latent_tokens])

@@ -11,6 +11,7 @@ import contextvars
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from emodiffusion.models.config import MEL_NORMS, TransformerConfig
@@ -36,10 +37,19 @@ class SinusoidalPositionalEncoding(nn.Module):
     def __init__(self, dim: int):
         super().__init__()
         self.dim = dim
+        self._tables: dict = {}  # (offset, length, device) -> table, as computed for that key: the same values
 
     def forward(self, x: torch.Tensor, offset: int = 0) -> torch.Tensor:
-        pos = torch.arange(offset, offset + x.shape[1], device=x.device)
-        return x + sinusoidal_table(pos, self.dim).to(x.dtype)
+        # a generating call adds the same few tables every step (a tenth of a millisecond each)
+        key = (offset, x.shape[1], x.device)
+        table = self._tables.get(key)
+        if table is None:
+            if len(self._tables) >= 64:  # lengths vary with the audio: keep the cache small
+                self._tables.clear()
+            table = sinusoidal_table(torch.arange(offset, offset + x.shape[1], device=x.device), self.dim)
+            if not torch.is_inference_mode_enabled():  # an inference tensor cannot enter autograd later
+                self._tables[key] = table
+        return x + table.to(x.dtype)
 
 
 class TimestepEmbedding(nn.Module):
@@ -92,17 +102,44 @@ def normalize_window(feats: torch.Tensor, mask: torch.Tensor, sub_frames: int, m
     return x.reshape(B, T, D)
 
 
-_FULL_MASKS_DROPPED = contextvars.ContextVar("full_masks_dropped", default=False)
+_GENERATING = contextvars.ContextVar("generating", default=False)
 
 
 @contextlib.contextmanager
 def inference_kernels():
-    """Within it (EmoDiffusion.generate), the skip transformers pass no all-valid padding mask."""
-    token = _FULL_MASKS_DROPPED.set(True)
+    """Within it (EmoDiffusion.generate), the skip transformers in eval mode pass no all-valid
+    padding mask, and an encoder asked for its first rows only (``keep``) computes only those in
+    its last block. Training, validation and resume never run inside it, so they keep every op."""
+    token = _GENERATING.set(True)
     try:
         yield
     finally:
-        _FULL_MASKS_DROPPED.reset(token)
+        _GENERATING.reset(token)
+
+
+def _first_rows(layer: nn.TransformerEncoderLayer, x: torch.Tensor, keep: int, attn_mask: torch.Tensor | None,
+                key_padding: torch.Tensor | None) -> torch.Tensor:
+    """A norm-first encoder block's output for the first ``keep`` rows of x [B, L, d] only: their
+    queries attend to every row's keys and values, as in the whole block; the other rows' outputs,
+    which nobody reads after the last block, are never computed (their attention, projection and
+    feed-forward: two thirds of the block for the shipped denoiser's 56 tokens, 4 read out)."""
+    attn = layer.self_attn
+    B, L, d = x.shape
+    heads = attn.num_heads
+    h = layer.norm1(x)
+    w, b = attn.in_proj_weight, attn.in_proj_bias
+    q = F.linear(h[:, :keep], w[:d], b[:d])
+    k, v = F.linear(h, w[d:], b[d:]).chunk(2, dim=-1)
+    allowed = None  # True = attend, broadcast to [B, heads, keep, L]
+    if key_padding is not None:
+        allowed = ~key_padding[:, None, None, :]
+    if attn_mask is not None:
+        rows = ~attn_mask[:keep][None, None]
+        allowed = rows if allowed is None else allowed & rows
+    split = lambda t: t.reshape(B, t.shape[1], heads, d // heads).transpose(1, 2)  # noqa: E731
+    a = F.scaled_dot_product_attention(split(q), split(k), split(v), attn_mask=allowed)
+    y = x[:, :keep] + attn.out_proj(a.transpose(1, 2).reshape(B, keep, d))
+    return y + layer.linear2(layer.activation(layer.linear1(layer.norm2(y))))
 
 
 def _split_layers(n: int) -> tuple[int, int]:
@@ -129,22 +166,25 @@ class _SkipStack(nn.Module):
         one (docs/inference.md, "Where a sampling step goes"). Training, validation and the frozen
         modules inside a training step keep every mask, so runs and their exact resume are as before."""
         kpm = padding_mask(mask)
-        if kpm is not None and _FULL_MASKS_DROPPED.get() and not self.training and not bool(kpm.any()):
+        if kpm is not None and _GENERATING.get() and not self.training and not bool(kpm.any()):
             return None
         return kpm
 
-    def _run(self, x: torch.Tensor, step, project=None, finish=None) -> torch.Tensor:
-        """``step(block, x)`` through the blocks in order; ``project(i, x, skip)`` and ``finish(x)``
-        replace the skip projections and the final norm (audio_cache.RegionPair runs stacked ones)."""
+    def _run(self, x: torch.Tensor, step, project=None, finish=None, last=None) -> torch.Tensor:
+        """``step(block, x)`` through the blocks in order (``last(block, x)`` for the final one,
+        if given); ``project(i, x, skip)`` and ``finish(x)`` replace the skip projections and the
+        final norm (audio_cache.RegionPair runs stacked ones)."""
         project = project or (lambda i, h, skip: self.skip_projections[i](torch.cat([h, skip], dim=-1)))
+        final = self.blocks()[-1]
+        run = lambda block, h: (last if last is not None and block is final else step)(block, h)  # noqa: E731
         skips = []
         for block in self.input_blocks:
-            x = step(block, x)
+            x = run(block, x)
             skips.append(x)
         if self.middle_block is not None:
-            x = step(self.middle_block, x)
+            x = run(self.middle_block, x)
         for i, block in enumerate(self.output_blocks):
-            x = step(block, project(i, x, skips.pop()))
+            x = run(block, project(i, x, skips.pop()))
         return (finish or self.norm)(x)
 
     def blocks(self) -> list[nn.Module]:
@@ -162,10 +202,15 @@ class SkipTransformerEncoder(_SkipStack):
         super().__init__(make, d_model, cfg.layers)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None,
-                attn_mask: torch.Tensor | None = None) -> torch.Tensor:
-        """``attn_mask`` [L, L] (True = blocked), e.g. audio_cache.audio_only_mask."""
+                attn_mask: torch.Tensor | None = None, keep: int | None = None) -> torch.Tensor:
+        """``attn_mask`` [L, L] (True = blocked), e.g. audio_cache.audio_only_mask. ``keep``: only
+        the first ``keep`` output rows are wanted; while generating (``inference_kernels``, eval
+        mode) the last block computes only those, and the result is [B, keep, d]; else [B, L, d]."""
         kpm = self._key_padding(mask)
-        return self._run(x, lambda layer, h: layer(h, src_mask=attn_mask, src_key_padding_mask=kpm))
+        last = None
+        if keep is not None and _GENERATING.get() and not self.training:
+            last = lambda layer, h: _first_rows(layer, h, keep, attn_mask, kpm)  # noqa: E731
+        return self._run(x, lambda layer, h: layer(h, src_mask=attn_mask, src_key_padding_mask=kpm), last=last)
 
 
 class SkipTransformerDecoder(_SkipStack):
