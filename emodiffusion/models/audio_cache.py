@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.models.layers import SkipTransformerEncoder
+from emodiffusion.models.layers import SkipTransformerEncoder, attend_and_feed
 
 
 def audio_only_mask(prefix: int, audio: int, device=None) -> torch.Tensor:
@@ -56,15 +56,8 @@ def audio_stream(stack: SkipTransformerEncoder, audio: torch.Tensor, mask: torch
 
 def _prefix_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, k_a: torch.Tensor, v_a: torch.Tensor,
                   allowed: torch.Tensor | None) -> torch.Tensor:
-    attn = layer.self_attn
-    B, P, d = x.shape
-    heads = attn.num_heads
-    q, k_p, v_p = F.linear(layer.norm1(x), attn.in_proj_weight, attn.in_proj_bias).chunk(3, dim=-1)
-    k, v = torch.cat([k_p, k_a], dim=1), torch.cat([v_p, v_a], dim=1)
-    split = lambda t: t.view(B, t.shape[1], heads, d // heads).transpose(1, 2)
-    a = F.scaled_dot_product_attention(split(q), split(k), split(v), attn_mask=allowed)
-    x = x + attn.out_proj(a.transpose(1, 2).reshape(B, P, d))
-    return x + layer.linear2(layer.activation(layer.linear1(layer.norm2(x))))
+    q, k_p, v_p = F.linear(layer.norm1(x), layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias).chunk(3, dim=-1)
+    return attend_and_feed(layer, x, q, torch.cat([k_p, k_a], dim=1), torch.cat([v_p, v_a], dim=1), allowed)
 
 
 def prefix_through_stack(stack: SkipTransformerEncoder, prefix: torch.Tensor, cache: list,

@@ -117,29 +117,36 @@ def inference_kernels():
         _GENERATING.reset(token)
 
 
+def attend_and_feed(layer: nn.TransformerEncoderLayer, x: torch.Tensor, q: torch.Tensor, k: torch.Tensor,
+                    v: torch.Tensor, allowed: torch.Tensor | None) -> torch.Tensor:
+    """The rest of a norm-first encoder block for rows x [B, P, d] whose queries q [B, P, d] attend
+    to keys and values k, v [B, L, d] (``allowed``: True = attend, broadcast to [B, heads, P, L]):
+    attention, output projection and residual, then the feed-forward half."""
+    attn = layer.self_attn
+    B, P, d = x.shape
+    split = lambda t: t.reshape(B, t.shape[1], attn.num_heads, d // attn.num_heads).transpose(1, 2)  # noqa: E731
+    a = F.scaled_dot_product_attention(split(q), split(k), split(v), attn_mask=allowed)
+    y = x + attn.out_proj(a.transpose(1, 2).reshape(B, P, d))
+    return y + layer.linear2(layer.activation(layer.linear1(layer.norm2(y))))
+
+
 def _first_rows(layer: nn.TransformerEncoderLayer, x: torch.Tensor, keep: int, attn_mask: torch.Tensor | None,
                 key_padding: torch.Tensor | None) -> torch.Tensor:
     """A norm-first encoder block's output for the first ``keep`` rows of x [B, L, d] only: their
     queries attend to every row's keys and values, as in the whole block; the other rows' outputs,
     which nobody reads after the last block, are never computed (their attention, projection and
-    feed-forward: two thirds of the block for the shipped denoiser's 56 tokens, 4 read out)."""
-    attn = layer.self_attn
-    B, L, d = x.shape
-    heads = attn.num_heads
+    feed-forward)."""
+    d = x.shape[-1]
     h = layer.norm1(x)
-    w, b = attn.in_proj_weight, attn.in_proj_bias
-    q = F.linear(h[:, :keep], w[:d], b[:d])
+    w, b = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
     k, v = F.linear(h, w[d:], b[d:]).chunk(2, dim=-1)
-    allowed = None  # True = attend, broadcast to [B, heads, keep, L]
+    allowed = None
     if key_padding is not None:
         allowed = ~key_padding[:, None, None, :]
     if attn_mask is not None:
         rows = ~attn_mask[:keep][None, None]
         allowed = rows if allowed is None else allowed & rows
-    split = lambda t: t.reshape(B, t.shape[1], heads, d // heads).transpose(1, 2)  # noqa: E731
-    a = F.scaled_dot_product_attention(split(q), split(k), split(v), attn_mask=allowed)
-    y = x[:, :keep] + attn.out_proj(a.transpose(1, 2).reshape(B, keep, d))
-    return y + layer.linear2(layer.activation(layer.linear1(layer.norm2(y))))
+    return attend_and_feed(layer, x[:, :keep], F.linear(h[:, :keep], w[:d], b[:d]), k, v, allowed)
 
 
 def _split_layers(n: int) -> tuple[int, int]:
