@@ -4,8 +4,9 @@
         position-tables last-block-rows+position-tables] [--seconds 10] [--rounds 9] [--threads 2]
         [--out benchmarks/results/exact_shortcuts_speed]
 
-The shortcuts change no arithmetic result but by float rounding, and run only while generating
-(``layers.inference_kernels``, eval mode):
+The shortcuts change no result but by float rounding; the first two run only while generating
+(``layers.inference_kernels``, eval mode), the third everywhere (the cached table is the one
+computed for its key, bit for bit):
 - ``padding-mask``: no all-valid key padding mask is passed, so PyTorch runs its fused kernels
   (``layers._SkipStack._key_padding``);
 - ``last-block-rows``: the denoiser's last block computes only the z tokens' rows, the only ones
@@ -16,8 +17,9 @@ The shortcuts change no arithmetic result but by float rounding, and run only wh
 The face (``predict``: the emotion is not read) of the speed table's test signal is timed as
 shipped and with each named shortcut undone (``a+b``: both at once), all interleaved round by round (so a slow stretch of
 a shared machine hits every variant); reported: each median, its ratio to the shipped one, and the
-largest change in any blendshape value. ``--change padding-mask`` alone is the run that was
-``benchmarks/padding_mask_speed.py`` (its result, ``benchmarks/results/padding_mask_speed.md``).
+largest change in any blendshape value. ``--change padding-mask`` alone is the successor of
+``benchmarks/padding_mask_speed.py`` (``benchmarks/results/padding_mask_speed.md``), timed against
+today's pipeline, the later shortcuts on.
 """
 
 from __future__ import annotations

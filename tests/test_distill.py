@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
@@ -76,17 +77,25 @@ def test_the_pair_term_matches_the_seed_differences():
         same = distill.distil(teacher, copy.deepcopy(teacher), audio, 1, torch.Generator().manual_seed(0), pair_weight=2.0)
     assert float(same) < 1e-8  # the teacher's own one step: no gap, in the z_0 or in their differences
     assert float(with_pairs) > float(plain) + 1e-6  # two steps: the seed differences are not met yet
-    # a student that ignores z_T (the same z_0 for both draws) pays the teacher's whole seed difference
+    # a student that ignores z_T (the same z_0 for both draws of a pair) pays exactly the teacher's
+    # seed differences between rows i and i + B/2: the targets recorded as the sampler returns them
     collapsed = copy.deepcopy(teacher)
     for den in collapsed.denoisers.values():
         torch.nn.init.zeros_(den.latent_proj.weight)  # z_t never reaches the stack
-    with torch.no_grad():
-        c0 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0))
-        c1 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0), pair_weight=1.0)
-    assert float(c1 - c0) > 1e-4
+    targets = []
+    sample = teacher.schedule.sample
+    teacher.schedule.sample = lambda *a, **k: targets.append(sample(*a, **k)) or targets[-1]
     try:
+        with torch.no_grad():
+            c0 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0))
+            targets.clear()
+            c1 = distill.distil(teacher, collapsed, audio, 2, torch.Generator().manual_seed(0), pair_weight=1.0)
+    finally:
+        teacher.schedule.sample = sample
+    expected = sum(float(torch.mean((t[:2] - t[2:]) ** 2)) for t in targets)
+    assert len(targets) == 2 and expected > 1e-4
+    assert abs(float(c1 - c0) - expected) < 1e-6 * max(1.0, expected), (float(c1 - c0), expected)
+    with pytest.raises(ValueError, match="even number of rows"):
         distill.distil(teacher, teacher, audio[:3], 2, torch.Generator().manual_seed(0), pair_weight=1.0)
-    except ValueError as e:
-        assert "even number of rows" in str(e)
-    else:
-        raise AssertionError("an odd paired batch was accepted")
+    with pytest.raises(ValueError, match="the same crop"):
+        distill.distil(teacher, teacher, audio[[0, 1, 1, 0]], 2, torch.Generator().manual_seed(0), pair_weight=1.0)

@@ -129,3 +129,19 @@ def test_an_encoder_asked_for_its_first_rows_computes_only_those_in_its_last_blo
         stack.train()
         with inference_kernels():
             assert stack(x, part, keep=4).shape == (3, 9, 16)  # training mode: never shortened
+
+
+def test_position_tables_are_cached_bit_for_bit_and_never_saved():
+    pos = SinusoidalPositionalEncoding(16)
+    x = torch.randn(2, 9, 16)
+    fresh = x + sinusoidal_table(torch.arange(3, 12), 16)
+    first, again = pos(x, 3), pos(x, 3)
+    assert torch.equal(first, fresh) and torch.equal(again, fresh)  # the cached table is the computed one
+    assert (3, 9, x.device) in pos._tables and pos.state_dict() == {}
+    assert torch.equal(pos(x[:, :5], 3), x[:, :5] + sinusoidal_table(torch.arange(3, 8), 16))  # another key
+    with torch.inference_mode():
+        pos(torch.randn(1, 4, 16))
+    assert (0, 4, x.device) not in pos._tables  # an inference tensor would poison later training use
+    for n in range(70):  # bounded: lengths vary with the audio
+        pos(torch.randn(1, n + 1, 16))
+    assert len(pos._tables) <= 64

@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 python tools/distill_one_step.py --corpus /work/synth2000 --out FOLDER
         [--checkpoint emodiffusion/weights/default] [--updates 2000] [--batch 32] [--lr 5e-5] [--seed 0]
-        [--emotion-share 0.5] [--pair-weight 4]
+        [--emotion-share 0.5] [--pair-weight 0]
 
 Teacher: the pipeline's denoisers at DDIM 2 (its shipped sampler and steps). Student: a copy of
 them, trained so that ONE DDIM step from z_T (its z_0 estimate at the one-step schedule's
@@ -23,6 +23,8 @@ pipeline folder: the student model, the teacher's settings with ``steps`` 1, its
 condition and two draws of z_T, and adds W times the MSE between the student's and the teacher's
 DIFFERENCES of the two z_0 (the part of the result z_T decides, which the plain loss lets shrink:
 the students without it lay 0.52-0.77 x as far apart as DDIM 50's seeds, docs/inference.md).
+With dropout in the denoisers the two rows of a pair would draw different dropout, and the term
+would count that noise too; the shipped denoisers have none.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ def distil(teacher, student, audio: torch.Tensor, teacher_steps: int, generator:
     if pair_weight > 0 and audio.shape[0] % 2:
         raise ValueError(f"a paired batch needs an even number of rows, got {audio.shape[0]}")
     half = audio.shape[0] // 2
+    if pair_weight > 0 and not torch.equal(audio[:half], audio[half:]):
+        raise ValueError("a paired batch needs rows i and i + B/2 to be the same crop (distill_one_step.paired)")
     with torch.no_grad():
         cond, mask = teacher.audio_encoder(audio)
     schedule = teacher.schedule

@@ -66,7 +66,7 @@ class EmoDiffusion(nn.Module):
         self.schedule = NoiseSchedule(cfg.diffusion)
 
     @torch.no_grad()
-    @inference_kernels()  # no all-valid padding masks while generating: the fused kernels (layers.py)
+    @inference_kernels()  # no all-valid padding masks (the fused kernels), the last block's read rows only (layers.py)
     def generate(self, audio: torch.Tensor, lengths: torch.Tensor | None = None, *, num_frames: int | None = None,
                  emotion: torch.Tensor | None = None, intensity: torch.Tensor | None = None,
                  steps: int | None = None, eta: float | None = None, guidance_scale: float | None = None,

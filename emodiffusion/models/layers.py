@@ -37,10 +37,11 @@ class SinusoidalPositionalEncoding(nn.Module):
     def __init__(self, dim: int):
         super().__init__()
         self.dim = dim
-        self._tables: dict = {}  # (offset, length, device) -> table, as computed for that key: the same values
+        self._tables: dict = {}  # (offset, length, device) -> its sinusoids; not a buffer, so never saved
 
     def forward(self, x: torch.Tensor, offset: int = 0) -> torch.Tensor:
-        # a generating call adds the same few tables every step (a tenth of a millisecond each)
+        # a generating call adds the same few tables every step (a tenth of a millisecond each); the
+        # cached table is the one computed for that key, so training and generation see the same values
         key = (offset, x.shape[1], x.device)
         table = self._tables.get(key)
         if table is None:
@@ -212,10 +213,12 @@ class SkipTransformerEncoder(_SkipStack):
                 attn_mask: torch.Tensor | None = None, keep: int | None = None) -> torch.Tensor:
         """``attn_mask`` [L, L] (True = blocked), e.g. audio_cache.audio_only_mask. ``keep``: only
         the first ``keep`` output rows are wanted; while generating (``inference_kernels``, eval
-        mode) the last block computes only those, and the result is [B, keep, d]; else [B, L, d]."""
+        mode, and a bool [L, L] attn_mask or none) the last block computes only those, and the
+        result is [B, keep, d]; else [B, L, d]."""
         kpm = self._key_padding(mask)
         last = None
-        if keep is not None and _GENERATING.get() and not self.training:
+        plain_mask = attn_mask is None or (attn_mask.dtype == torch.bool and attn_mask.ndim == 2)
+        if keep is not None and plain_mask and _GENERATING.get() and not self.training:
             last = lambda layer, h: _first_rows(layer, h, keep, attn_mask, kpm)  # noqa: E731
         return self._run(x, lambda layer, h: layer(h, src_mask=attn_mask, src_key_padding_mask=kpm), last=last)
 
