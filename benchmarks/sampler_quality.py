@@ -1,7 +1,7 @@
 """Quality against sampling steps and time: DDIM 50 down to 1 step and DPM-Solver++(2M) 20 down to 2.
 
     nice -n 10 .venv/bin/python benchmarks/sampler_quality.py --corpus ../synth2000 [--limit 60] [--seeds 3]
-        [--threads 1] [--settings ddim:50,dpmpp:5,...] [--distilled FOLDER] [--out benchmarks/results/sampler_quality]
+        [--threads 1] [--settings ddim:50,dpmpp:5,...] [--distilled FOLDER ...] [--out benchmarks/results/sampler_quality]
 
 For each setting: the pipeline's errors from audio alone on the test split (eval_checkpoint's
 region_errors: mouth FBE, upper FBE, EBE, FDD; mean and 95 % interval over seeds) and the time
@@ -13,7 +13,7 @@ FBE, upper FBE, EBE and FDD lie inside DDIM 50's 95 % seed interval (or below it
 generative model; FDD catches one that smooths the upper face's motion away. The default is the
 setting that holds with the fewest steps (every step costs one denoiser call per region, whatever
 the sampler; at equal steps the one listed first: measured times that close differ by noise).
-``--distilled FOLDER``: one more row, that pipeline folder (a student of tools/distill_one_step.py)
+``--distilled FOLDER`` (repeatable): one more row per pipeline folder (a student of tools/distill_one_step.py)
 at its own sampler and steps, held to the same gate against the checkpoint's DDIM 50 (it is not
 one of the checkpoint's settings, so the choice stays among those).
 """
@@ -93,7 +93,8 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=3, help="timing runs per setting (median)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--settings", default=SETTINGS, help="SAMPLER:STEPS, comma-separated (DDIM 50 always added)")
-    p.add_argument("--distilled", type=Path, default=None, help="a distilled pipeline folder: one more row, at its own settings")
+    p.add_argument("--distilled", type=Path, action="append", default=[],
+                   help="a distilled pipeline folder: one more row, at its own settings (repeatable)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/sampler_quality"))
     a = p.parse_args(argv)
     try:
@@ -129,10 +130,10 @@ def main(argv=None) -> int:
                 "seconds_per_10s": statistics.median(times), "load_average": os.getloadavg()[0]}
 
     rows = {f"{sampler} {steps}": evaluate(pipe, sampler, steps) for sampler, steps in settings}
-    if a.distilled is not None:
-        student = EmoDiffusionPipeline.from_pretrained(a.distilled)
+    for folder in a.distilled:
+        student = EmoDiffusionPipeline.from_pretrained(folder)
         st = student.settings
-        rows[f"distilled {a.distilled.name}: {st.sampler} {st.steps}"] = evaluate(student, st.sampler, st.steps)
+        rows[f"distilled {folder.name}: {st.sampler} {st.steps}"] = evaluate(student, st.sampler, st.steps)
     ref = rows["%s %d" % REFERENCE]
     for row in rows.values():
         row["holds_quality"] = holds(row, ref)
