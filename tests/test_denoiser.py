@@ -196,3 +196,24 @@ def test_prepared_audio_reused_across_steps_equals_the_reference(fusion, padded)
             guided = den.guided(z, t, prepared, None, emo, inten, scale=2.0)
             null = _reference_forward(den, z, t, audio, mask, torch.full((3,), -1), inten)
             assert torch.allclose(guided, null + 2.0 * (ref - null), atol=1e-5)
+
+
+@pytest.mark.parametrize("attention", ["joint", "audio_only"])
+def test_generating_shortcuts_leave_the_denoiser_output_as_it_was(attention):
+    """Inside inference_kernels (the kept rows of the last block, the dropped all-valid mask) the
+    uncached denoiser gives what it gives outside, padded or not, with an emotion and guidance."""
+    from emodiffusion.models.layers import inference_kernels
+
+    torch.manual_seed(0)
+    den = LatentDenoiser(4, 16, 12, DenoiserConfig(transformer=TransformerConfig(layers=5, heads=2, ff_dim=32, dropout=0.0),
+                                                   emotion_conditioning=True, audio_attention=attention)).eval()
+    z, t = torch.randn(3, 4, 16), torch.tensor([900, 500, 10])
+    audio = torch.randn(3, 7, 12)
+    emotion, intensity = torch.tensor([2, -1, 5]), torch.tensor([1.0, 0.5, 0.3])
+    for mask in (None, torch.tensor([[True] * 7, [True] * 4 + [False] * 3, [True] * 6 + [False]])):
+        with torch.no_grad():
+            prepared = den.prepare(audio, mask, cached=False)
+            outside = den.guided(z, t, prepared, None, emotion, intensity, 3.0)
+            with inference_kernels():
+                inside = den.guided(z, t, den.prepare(audio, mask, cached=False), None, emotion, intensity, 3.0)
+        assert torch.allclose(inside, outside, atol=1e-5), (attention, mask is None, float((inside - outside).abs().max()))
