@@ -29,6 +29,7 @@ import contextlib
 import os
 import sys
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch
@@ -42,16 +43,6 @@ from emodiffusion import fileio  # noqa: E402
 from interleaved import interleaved_times, speed_meta  # noqa: E402  (benchmarks/, the script's own folder)
 from emodiffusion.models import layers  # noqa: E402
 from emodiffusion.pipeline import DEFAULT_CHECKPOINT, EmoDiffusionPipeline  # noqa: E402
-
-
-@contextlib.contextmanager
-def _patched(owner, name: str, replacement):
-    original = getattr(owner, name)
-    setattr(owner, name, replacement)
-    try:
-        yield
-    finally:
-        setattr(owner, name, original)
 
 
 def _every_mask(self, mask):
@@ -71,9 +62,9 @@ def _fresh_table(self, x, offset=0):
 
 
 # each shortcut undone: the code as it ran before the shortcut
-UNDO = {"padding-mask": lambda: _patched(layers._SkipStack, "_key_padding", _every_mask),
-        "last-block-rows": lambda: _patched(layers.SkipTransformerEncoder, "forward", _every_row),
-        "position-tables": lambda: _patched(layers.SinusoidalPositionalEncoding, "forward", _fresh_table)}
+UNDO = {"padding-mask": lambda: mock.patch.object(layers._SkipStack, "_key_padding", _every_mask),
+        "last-block-rows": lambda: mock.patch.object(layers.SkipTransformerEncoder, "forward", _every_row),
+        "position-tables": lambda: mock.patch.object(layers.SinusoidalPositionalEncoding, "forward", _fresh_table)}
 
 
 def main(argv=None) -> int:

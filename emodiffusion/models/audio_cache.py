@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from emodiffusion.models.layers import SkipTransformerEncoder, attend_and_feed
+from emodiffusion.models.layers import SkipTransformerEncoder, attend_and_feed, keys_values
 
 
 def audio_only_mask(prefix: int, audio: int, device=None) -> torch.Tensor:
@@ -33,13 +33,6 @@ def _check_layer(layer: nn.Module) -> None:
         raise TypeError("audio caching needs batch-first, norm-first nn.TransformerEncoderLayer blocks")
 
 
-def _kv(layer: nn.TransformerEncoderLayer, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    d = h.shape[-1]
-    w, b = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
-    hn = layer.norm1(h)
-    return F.linear(hn, w[d:2 * d], b[d:2 * d]), F.linear(hn, w[2 * d:], b[2 * d:])
-
-
 def audio_stream(stack: SkipTransformerEncoder, audio: torch.Tensor, mask: torch.Tensor | None) -> list:
     """Run the audio tokens [B, T, d] alone through the stack; per block, in execution order, the
     (keys, values) its prefix queries will attend to."""
@@ -48,7 +41,7 @@ def audio_stream(stack: SkipTransformerEncoder, audio: torch.Tensor, mask: torch
 
     def step(layer, h):
         _check_layer(layer)
-        cache.append(_kv(layer, h))
+        cache.append(keys_values(layer, layer.norm1(h)))
         return layer(h, src_key_padding_mask=kpm)
     stack._run(audio, step)
     return cache

@@ -131,6 +131,13 @@ def attend_and_feed(layer: nn.TransformerEncoderLayer, x: torch.Tensor, q: torch
     return y + layer.linear2(layer.activation(layer.linear1(layer.norm2(y))))
 
 
+def keys_values(layer: nn.TransformerEncoderLayer, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A block's keys and values [B, L, d] of rows ``h`` already through its first norm."""
+    d = h.shape[-1]
+    w, b = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
+    return F.linear(h, w[d:], b[d:]).chunk(2, dim=-1)
+
+
 def _first_rows(layer: nn.TransformerEncoderLayer, x: torch.Tensor, keep: int, attn_mask: torch.Tensor | None,
                 key_padding: torch.Tensor | None) -> torch.Tensor:
     """A norm-first encoder block's output for the first ``keep`` rows of x [B, L, d] only: their
@@ -140,7 +147,7 @@ def _first_rows(layer: nn.TransformerEncoderLayer, x: torch.Tensor, keep: int, a
     d = x.shape[-1]
     h = layer.norm1(x)
     w, b = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
-    k, v = F.linear(h, w[d:], b[d:]).chunk(2, dim=-1)
+    k, v = keys_values(layer, h)
     allowed = None
     if key_padding is not None:
         allowed = ~key_padding[:, None, None, :]
@@ -183,8 +190,8 @@ class _SkipStack(nn.Module):
         if given); ``project(i, x, skip)`` and ``finish(x)`` replace the skip projections and the
         final norm (audio_cache.RegionPair runs stacked ones)."""
         project = project or (lambda i, h, skip: self.skip_projections[i](torch.cat([h, skip], dim=-1)))
-        final = self.blocks()[-1]
-        run = lambda block, h: (last if last is not None and block is final else step)(block, h)  # noqa: E731
+        final = self.blocks()[-1] if last is not None else None  # no list built on the usual path
+        run = lambda block, h: (last if block is final else step)(block, h)  # noqa: E731
         skips = []
         for block in self.input_blocks:
             x = run(block, x)
