@@ -6,7 +6,9 @@
 
 Front ends: a ``model.audio.mel_norm`` (fixed, window_mean, window_mean_std), or the log-mel plus
 pocketsphinx's phone posteriors (``model.audio.phones``; their cache in ``RUNS/phone-cache``):
-``phones`` (fixed map), ``phones_drop`` (fixed map, ``mel_dropout`` 0.5), ``phones_mean`` (window_mean). For each front end and training seed, the FaceFormer-style regression (the cheapest
+``phones`` (fixed map), ``phones_drop`` (fixed map, ``mel_dropout`` 0.5), ``phones_mean`` (window_mean);
+or a log-mel of 1, 3 or 8 bands, window_mean (``energy``, ``bands3``, ``phones_energy``, ``phones_bands3``,
+``phones_bands8``). For each front end and training seed, the FaceFormer-style regression (the cheapest
 in-project model that learns audio -> mouth with the project's front end) is trained on
 ``--corpus`` (an eSpeak-only corpus: 600 steps, 12 epochs of ``configs/experiments/cpu-run.json``,
 one thread; skipped when ``RUNS/reg-NORM-sSEED`` holds a trained one) and scored with the
@@ -46,14 +48,23 @@ RECIPE = ["--run-config", "configs/experiments/cpu-run.json", "train.threads=1",
 # a mel_norm alone, or phones with: the fixed map, the fixed map and half the clips' mel dropped in
 # training (model.audio.mel_dropout 0.5), window_mean
 PHONE_FRONT_ENDS = {"phones": ("fixed", 0.0), "phones_drop": ("fixed", 0.5), "phones_mean": ("window_mean", 0.0)}
-FRONT_ENDS = ("fixed", "window_mean", "window_mean_std", *PHONE_FRONT_ENDS)
+# Front ends that keep little of the voice: the log-mel cut to ONE band (a loudness the window's mean
+# is taken from, so only its rise and fall remain), three or eight, with or without the phones. A voice's
+# timbre, which differs most between synthetic and human voices, cannot reach the model through them.
+COARSE_FRONT_ENDS = {"energy": (1, False), "bands3": (3, False), "phones_energy": (1, True), "phones_bands3": (3, True),
+                     "phones_bands8": (8, True)}
+FRONT_ENDS = ("fixed", "window_mean", "window_mean_std", *PHONE_FRONT_ENDS, *COARSE_FRONT_ENDS)
 
 
 def front_end_overrides(name: str, runs: Path) -> list[str]:
+    cache = [f"data.cache_dir={runs / 'phone-cache'}"]
     if name in PHONE_FRONT_ENDS:
         norm, drop = PHONE_FRONT_ENDS[name]
-        return [f"model.audio.mel_norm={norm}", "model.audio.phones=true", f"model.audio.mel_dropout={drop}",
-                f"data.cache_dir={runs / 'phone-cache'}"]
+        return [f"model.audio.mel_norm={norm}", "model.audio.phones=true", f"model.audio.mel_dropout={drop}", *cache]
+    if name in COARSE_FRONT_ENDS:
+        bands, phones = COARSE_FRONT_ENDS[name]
+        return ["model.audio.mel_norm=window_mean", f"model.audio.n_mels={bands}",
+                *(["model.audio.phones=true", *cache] if phones else [])]
     return [f"model.audio.mel_norm={name}"]
 
 

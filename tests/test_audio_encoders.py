@@ -31,6 +31,21 @@ def test_logmel_frame_count_and_tone_lands_in_the_right_band():
     assert fb.shape == (40, 257) and (fb >= 0).all() and (fb.sum(1) > 0).all()
 
 
+@pytest.mark.parametrize("bands", [1, 3, 8])
+def test_coarse_mel_bands_cover_the_spectrum(bands):
+    """A log-mel of a few bands (benchmarks/front_end_norm.py's coarse front ends) still hears
+    every frequency between 0 Hz and Nyquist, and with 3 or more bands tells low from high."""
+    fb = mel_filterbank(bands, 512, 16000)
+    assert fb.shape == (bands, 257) and (fb.sum(1) > 0).all()
+    assert (fb.sum(0)[1:-1] > 0).all()  # no interior FFT bin is left out
+    if bands >= 3:
+        sr = 16000
+        t = torch.arange(sr) / sr
+        lm = LogMel(n_mels=bands)
+        low, high = lm(torch.sin(2 * torch.pi * 300 * t)[None]), lm(torch.sin(2 * torch.pi * 7000 * t)[None])
+        assert low[0, 50].argmax() == 0 and high[0, 50].argmax() == bands - 1
+
+
 def test_align_pairs_and_interpolation():
     x = torch.arange(8.0).view(1, 8, 1)
     assert align_to_frames(x, 50, 25, 4).flatten().tolist() == [0.5, 2.5, 4.5, 6.5]
